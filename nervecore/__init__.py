@@ -1,0 +1,28 @@
+"""nervecore: sharp feature curves of CAD point clouds with NerVE (neural volumetric edges).
+
+The pipeline, one module a step::
+
+    points --(backend network)--> NerveGrid --to_pwl--> PWL --refine--> PWL --extract_curves--> [Curve]
+    curves --encode--> NerveGrid            (ground truth, training, round-trip checks)
+
+This package is pure NumPy/SciPy; network backends live in separate packages and are
+imported only when asked for by name.
+"""
+
+from . import metrics
+from .encode import encode
+from .grid import NerveGrid
+from .pwl import PWL, to_pwl
+from .transform import Normalization, normalization_for
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "NerveGrid",
+    "Normalization",
+    "PWL",
+    "encode",
+    "metrics",
+    "normalization_for",
+    "to_pwl",
+]
