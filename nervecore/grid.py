@@ -54,8 +54,8 @@ def _check_array(name: str, value, shape: tuple, kind: str) -> np.ndarray:
 class NerveGrid:
     """Dense NerVE attributes of an ``r^3`` grid (see the module docstring for conventions).
 
-    ``points`` are grid-frame edge points; cubes without an edge conventionally hold their
-    centre. ``occupancy_prob`` / ``orientation_prob`` are filled by networks. ``transform``
+    ``points`` are grid-frame edge points; cubes without an edge conventionally hold zeros
+    (their value is never read). ``occupancy_prob`` / ``orientation_prob`` are filled by networks. ``transform``
     maps the user's input frame to the grid frame (identity for ground truth built in it).
     """
 
@@ -87,14 +87,13 @@ class NerveGrid:
     # ------------------------------------------------------------------ construction
     @classmethod
     def empty(cls, resolution: int) -> "NerveGrid":
-        """A grid with no edges; every point sits at its cube centre."""
+        """A grid with no edges (all points zero)."""
         r = int(resolution)
-        idx = np.indices((r, r, r)).transpose(1, 2, 3, 0)
         return cls(
             resolution=r,
             occupancy=np.zeros((r, r, r), dtype=bool),
             orientation=np.zeros((r, r, r, 3), dtype=bool),
-            points=cube_centers(idx, r),
+            points=np.zeros((r, r, r, 3)),
         )
 
     # ------------------------------------------------------------------ coordinates
@@ -192,8 +191,7 @@ class NerveGrid:
             "transform_center": self.transform.center,
             "transform_scale": np.array(self.transform.scale),
         }
-        free = ~self.occupancy
-        if not np.array_equal(self.points[free], self.cube_centers()[free]):
+        if np.any(self.points[~self.occupancy]):
             data["points_dense"] = self.points
         if self.occupancy_prob is not None:
             data["occupancy_prob"] = self.occupancy_prob
