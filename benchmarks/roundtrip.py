@@ -31,12 +31,14 @@ def load_dev(data: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
     return out
 
 
-def median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median over ``repeats`` calls; ``clock=time.process_time`` gives CPU time, which other
+    processes on a shared machine disturb less than wall time."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 
@@ -48,9 +50,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     shapes = load_dev(args.data)
     print(f"{len(shapes)} shapes from {args.data}")
-    print(f"{'res':>5} {'CD':>10} {'HD':>8} {'HD max':>8} {'cubes':>7} {'encode ms':>10} {'to_pwl ms':>10} {'fails':>6}")
+    print("times: median per shape of the median of --repeats calls; wall clock (CPU time)")
+    print(f"{'res':>5} {'CD':>10} {'HD':>8} {'HD max':>8} {'cubes':>7} {'encode ms':>16} {'to_pwl ms':>16} {'fails':>6}")
     for r in args.resolutions:
-        cds, hds, cubes, t_enc, t_pwl, fails = [], [], [], [], [], 0
+        cds, hds, cubes, t_enc, t_pwl, c_enc, c_pwl, fails = [], [], [], [], [], [], [], 0
         for name, points, curves in shapes:
             norm = nervecore.normalization_for(points)
             curves_g = [norm.to_grid(c) for c in curves]
@@ -63,6 +66,8 @@ def main(argv=None) -> int:
                 continue
             t_enc.append(median_time(lambda: nervecore.encode(curves_g, r), args.repeats))
             t_pwl.append(median_time(lambda: nervecore.to_pwl(grid), args.repeats))
+            c_enc.append(median_time(lambda: nervecore.encode(curves_g, r), args.repeats, time.process_time))
+            c_pwl.append(median_time(lambda: nervecore.to_pwl(grid), args.repeats, time.process_time))
             pred = norm.to_input(pwl.sample(0.01 * norm.scale))  # 0.01 in the data frame
             gt = resample_curves(curves, 0.01)
             cd, hd = curve_distances(pred, gt)
@@ -71,7 +76,8 @@ def main(argv=None) -> int:
             cubes.append(grid.num_occupied)
         print(
             f"{r:>5} {np.mean(cds):>10.6f} {np.mean(hds):>8.4f} {np.max(hds):>8.4f} {np.mean(cubes):>7.0f} "
-            f"{1e3 * np.median(t_enc):>10.2f} {1e3 * np.median(t_pwl):>10.3f} {fails:>6}"
+            f"{1e3 * np.median(t_enc):>7.2f} ({1e3 * np.median(c_enc):>6.2f}) "
+            f"{1e3 * np.median(t_pwl):>7.3f} ({1e3 * np.median(c_pwl):>6.3f}) {fails:>6}"
         )
     print("paper GT-grid round trip (32^3): CD 0.000136, HD 0.0243")
     return 0

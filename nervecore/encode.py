@@ -70,15 +70,25 @@ def check_curves(curves) -> list[np.ndarray]:
             raise ValueError(f"curve {i}: must have shape (n, 3), got {arr.shape}")
         if len(arr) == 0:
             raise ValueError(f"curve {i}: is empty (needs at least one point)")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"curve {i}: contains NaN or inf")
-        worst = float(np.abs(arr).max())
-        if worst > 1.0 + _BOUNDS_TOL:
-            raise ValueError(
-                f"curve {i}: leaves the grid [-1, 1]^3 (largest |coordinate| {worst:.6g}); "
-                "normalise it first, e.g. with nervecore.normalization_for"
-            )
-        out.append(np.clip(arr, -1.0, 1.0))
+        out.append(arr)
+    if not out:
+        return out
+    # Value checks on all curves at once; find the culprit only when something is wrong.
+    allp = np.concatenate(out)
+    worst = np.abs(allp).max()  # NaN propagates, inf is large: one reduction catches both
+    if not worst <= 1.0 + _BOUNDS_TOL:
+        for i, arr in enumerate(out):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"curve {i}: contains NaN or inf")
+        for i, arr in enumerate(out):
+            w = float(np.abs(arr).max())
+            if w > 1.0 + _BOUNDS_TOL:
+                raise ValueError(
+                    f"curve {i}: leaves the grid [-1, 1]^3 (largest |coordinate| {w:.6g}); "
+                    "normalise it first, e.g. with nervecore.normalization_for"
+                )
+    if worst > 1.0:
+        out = [np.clip(arr, -1.0, 1.0) for arr in out]
     return out
 
 
@@ -97,10 +107,12 @@ def encode(curves: Sequence, resolution: int = 32) -> NerveGrid:
     if not polys:
         return grid
 
-    g_polys = [(p + 1.0) * (r / 2.0) for p in polys]
-    counts = np.array([len(p) for p in g_polys])
-    closed = np.array([len(p) > 1 and np.abs(p[0] - p[-1]).max() <= _CLOSED_TOL for p in polys])
-    pts = np.concatenate(g_polys)
+    counts = np.array([len(p) for p in polys])
+    world = np.concatenate(polys)
+    starts = np.cumsum(counts) - counts
+    gap = np.abs(world[starts] - world[starts + counts - 1]).max(axis=1)
+    closed = (counts > 1) & (gap <= _CLOSED_TOL)
+    pts = (world + 1.0) * (r / 2.0)  # grid units: cube = floor
 
     pieces = _cut_segments(pts, counts, r)
     runs = _runs(pieces, closed, len(polys))
@@ -113,7 +125,6 @@ def encode(curves: Sequence, resolution: int = 32) -> NerveGrid:
 
     # Curves with no piece longer than a sliver are points: they mark their cube like a vertex.
     point_curves = np.flatnonzero(~np.isin(np.arange(len(polys)), runs.curve))
-    starts = np.cumsum(counts) - counts
     vert_cube, vert_point = [runs.end_cube], [runs.end_point]
     if len(point_curves):
         p = pts[starts[point_curves]]
