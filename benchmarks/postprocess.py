@@ -1,0 +1,216 @@
+"""Post-processing on the ABC dev set: refine + extract_curves on clean and corrupted GT grids.
+
+Ground-truth grids at 64^3 (``nervecore.encode``), decoded with ``to_pwl``, then either the
+plain path search (no refinement, one curve per path: the baseline) or ``refine`` +
+``extract_curves``. Corrupted grids fail the way learned grids do (seeded, always valid):
+drop 3% of the occupied cubes; add one-cube spurs into empty face neighbours at 2% of the
+occupied cubes; flip 2% of the face flags between occupied neighbours; jitter every point by
+an isotropic Gaussian of RMS length 0.15 l, clipped into its cube.
+
+Scores use the dev set's protocol (outputs mapped back to its frame, everything resampled every
+0.01): PWL and parametric CD / HD, and the curve-instance F1 (a predicted curve matches a GT
+curve, one-to-one and greedily by distance, when the CD of their samples is below 0.002).
+
+    python benchmarks/postprocess.py [--data DIR] [--resolution 64] [--seeds 1] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import List
+
+import numpy as np
+
+import nervecore
+from nervecore.curves import Curve
+from nervecore.extract import extract_curves
+from nervecore.fitting import fit_path
+from nervecore.grid import NerveGrid
+from nervecore.metrics import curve_distances, resample, resample_curves
+from nervecore.pwl import PWL, to_pwl
+from nervecore.refine import refine
+
+DEFAULT_DATA = (
+    Path(os.environ.get("NERVECORE_SHARED", Path(__file__).resolve().parents[1] / ".." / "shared"))
+    / "data"
+    / "abc-dev"
+)
+MATCH_CD = 0.002  # the issue's curve-instance match threshold
+SPACING = 0.01  # the protocol's resampling step
+
+
+# ---------------------------------------------------------------------- corruption
+def corrupt(grid: NerveGrid, seed: int, drop: float = 0.03, spurs: float = 0.02, flips: float = 0.02,
+            jitter: float = 0.15) -> NerveGrid:
+    """A seeded, valid corrupted copy of a GT grid (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    r = grid.resolution
+    l = 2.0 / r
+    occ = grid.occupancy.copy()
+    ori = grid.orientation.copy()
+    pts = grid.points.copy()
+    idx = np.argwhere(occ)
+    n = len(idx)
+    # 1. drop cubes (and every flag touching them)
+    gone = idx[rng.choice(n, size=int(round(drop * n)), replace=False)] if n else idx[:0]
+    occ[tuple(gone.T)] = False
+    # 2. spurs: one new cube in an empty face neighbour, joined to its cube
+    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    for c in idx[rng.choice(n, size=int(round(spurs * n)), replace=False)] if n else []:
+        if not occ[tuple(c)]:
+            continue
+        for s in rng.permutation(6):
+            q = c + steps[s]
+            if np.all(q >= 0) and np.all(q < r) and not occ[tuple(q)]:
+                occ[tuple(q)] = True
+                pts[tuple(q)] = (q + rng.uniform(0.0, 1.0, 3)) * l - 1.0
+                axis = int(np.flatnonzero(steps[s])[0])
+                upper = q if steps[s][axis] > 0 else c
+                ori[tuple(upper) + (axis,)] = True
+                break
+    # flags are valid only between occupied cubes
+    for axis in range(3):
+        lower = np.roll(occ, 1, axis=axis)
+        sl = [slice(None)] * 3
+        sl[axis] = 0
+        lower[tuple(sl)] = False
+        ori[..., axis] &= occ & lower
+    # 3. flip faces between occupied neighbours
+    faces = []
+    for axis in range(3):
+        lower = np.roll(occ, 1, axis=axis)
+        sl = [slice(None)] * 3
+        sl[axis] = 0
+        lower[tuple(sl)] = False
+        f = np.argwhere(occ & lower)
+        faces.append(np.concatenate([f, np.full((len(f), 1), axis)], axis=1))
+    faces = np.concatenate(faces)
+    if len(faces):
+        pick = faces[rng.choice(len(faces), size=int(round(flips * len(faces))), replace=False)]
+        ori[tuple(pick.T)] ^= True
+    # 4. jitter, clipped into the cube
+    occ_idx = np.argwhere(occ)
+    p = pts[occ] + rng.normal(0.0, jitter * l / np.sqrt(3.0), (len(occ_idx), 3))
+    lo = occ_idx * l - 1.0
+    pts[occ] = np.clip(p, lo + 1e-6 * l, lo + l - 1e-6 * l)
+    pts[~occ] = grid.cube_centers()[~occ]
+    return NerveGrid(r, occ, ori, pts, transform=grid.transform).validate()
+
+
+# ---------------------------------------------------------------------- scoring
+def curve_samples(curves: List[Curve]) -> List[np.ndarray]:
+    """Each curve densely sampled (<= 0.005 apart) then resampled every 0.01 (the protocol)."""
+    return [resample(c.sample_spacing(0.005), SPACING) for c in curves]
+
+
+def instance_f1(pred: List[np.ndarray], gt: List[np.ndarray]) -> tuple[float, float, float]:
+    """Precision, recall, F1 of one-to-one greedy matching with CD < MATCH_CD."""
+    if not pred or not gt:
+        return 0.0, 0.0, 0.0
+    lo_p = np.array([p.min(0) for p in pred]); hi_p = np.array([p.max(0) for p in pred])
+    lo_g = np.array([g.min(0) for g in gt]); hi_g = np.array([g.max(0) for g in gt])
+    cand = []
+    # CD < 0.002 needs the sets within ~0.045 of each other on average: prune by box gap.
+    gap = np.maximum(0.0, np.maximum(lo_p[:, None] - hi_g[None], lo_g[None] - hi_p[:, None])).max(axis=2)
+    for i, j in np.argwhere(gap < 0.1):
+        d = np.linalg.norm(pred[i][:, None] - gt[j][None], axis=2)
+        cd = float(np.mean(d.min(1) ** 2) + np.mean(d.min(0) ** 2))
+        if cd < MATCH_CD:
+            cand.append((cd, i, j))
+    cand.sort()
+    used_p, used_g, m = set(), set(), 0
+    for _, i, j in cand:
+        if i not in used_p and j not in used_g:
+            used_p.add(i); used_g.add(j); m += 1
+    prec, rec = m / len(pred), m / len(gt)
+    return prec, rec, (2 * prec * rec / (prec + rec) if m else 0.0)
+
+
+def baseline(pwl: PWL, r: int) -> List[Curve]:
+    """The plain path search: every path of the raw graph fitted as one curve."""
+    deg = pwl.degrees()
+    out: List[Curve] = []
+    for path in pwl.paths():
+        closed = len(path) > 2 and path[0] == path[-1] and deg[path[0]] == 2
+        out.extend(fit_path(pwl.vertices[path], closed, r, split=False))
+    return out
+
+
+def run(shapes, r: int, seeds: List[int], repeats: int):
+    rows = {}
+    for setting in ("clean", "corrupted"):
+        for method in ("baseline", "refined"):
+            rows[(setting, method)] = {"pwl_cd": [], "pwl_hd": [], "cd": [], "hd": [], "p": [], "r": [], "f1": [],
+                                       "ms": [], "fail": 0}
+    for si, (name, points, curves) in enumerate(shapes):
+        norm = nervecore.normalization_for(points)
+        gt_grid = nervecore.encode([norm.to_grid(c) for c in curves], resolution=r)
+        gt_pts = resample_curves(curves, SPACING)
+        gt_each = [resample(c, SPACING) for c in curves]
+        grids = [("clean", gt_grid)] + [("corrupted", corrupt(gt_grid, 1000 * s + si)) for s in seeds]
+        for setting, grid in grids:
+            raw = to_pwl(grid)
+            for method in ("baseline", "refined"):
+                if method == "baseline":
+                    fn = lambda: (raw, baseline(raw, r))  # noqa: E731
+                else:
+                    fn = lambda: (lambda g: (g, extract_curves(g, r)))(refine(raw, r))  # noqa: E731
+                times = []
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    g, cs = fn()
+                    times.append(time.perf_counter() - t0)
+                row = rows[(setting, method)]
+                row["ms"].append(1e3 * float(np.median(times)))
+                g_in = PWL(norm.to_input(g.vertices), g.edges)
+                cs_in = [c.transformed(norm.to_input, 1.0 / norm.scale) for c in cs]
+                if g_in.num_edges == 0 or not cs_in:
+                    row["fail"] += 1
+                    continue
+                row["pwl_cd"].append(curve_distances(g_in.sample(SPACING), gt_pts)[0])
+                row["pwl_hd"].append(curve_distances(g_in.sample(SPACING), gt_pts)[1])
+                each = curve_samples(cs_in)
+                cd, hd = curve_distances(np.concatenate(each), gt_pts)
+                row["cd"].append(cd)
+                row["hd"].append(hd)
+                p, rc, f1 = instance_f1(each, gt_each)
+                row["p"].append(p); row["r"].append(rc); row["f1"].append(f1)
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--seeds", type=int, default=1, help="corruptions per shape (seeds 0..N-1)")
+    ap.add_argument("--repeats", type=int, default=5, help="timing repeats per shape (median taken)")
+    ap.add_argument("--per-shape", action="store_true", help="also print F1 per shape")
+    args = ap.parse_args(argv)
+    files = sorted(Path(args.data).glob("*.npz"))
+    if not files:
+        sys.exit(f"no .npz shapes in {args.data}")
+    shapes = []
+    for f in files:
+        with np.load(f) as d:
+            shapes.append((f.stem, d["points"].astype(np.float64), d["curves"].astype(np.float64)))
+    rows = run(shapes, args.resolution, list(range(args.seeds)), args.repeats)
+    print(f"{len(shapes)} shapes from {args.data}, resolution {args.resolution}, {args.seeds} corruption seed(s)")
+    print("means over shapes; time = median over shapes of the median of --repeats refine+extract calls")
+    hdr = f"{'grid':>9} {'method':>9} {'PWL CD':>9} {'PWL HD':>7} {'par CD':>9} {'par HD':>7} {'P':>5} {'R':>5} {'F1':>5} {'ms':>6} {'fails':>5}"
+    print(hdr)
+    for (setting, method), row in rows.items():
+        m = lambda k: float(np.mean(row[k])) if row[k] else float("nan")  # noqa: E731
+        print(f"{setting:>9} {method:>9} {m('pwl_cd'):9.6f} {m('pwl_hd'):7.4f} {m('cd'):9.6f} {m('hd'):7.4f} "
+              f"{m('p'):5.3f} {m('r'):5.3f} {m('f1'):5.3f} {float(np.median(row['ms'])):6.2f} {row['fail']:5d}")
+    if args.per_shape:
+        for (setting, method), row in rows.items():
+            print(setting, method, " ".join(f"{v:.2f}" for v in row["f1"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,442 @@
+"""PWL refinement (paper Sec. 3.3 and supplement A.2): repair the graph a grid decodes to.
+
+A predicted grid's PWL graph has gaps (missing cubes or face flags), spurs (stray cubes),
+parallel double tracks and tiny cycles around junctions. :func:`refine` applies small steps,
+each a function of its own, until nothing changes:
+
+1. :func:`clean`: self-loops, duplicate edges, coincident vertices, isolated vertices;
+2. :func:`reconnect`: the paper's step 1 - join two degree-1 vertices closer than
+   ``delta_r`` whose tangents agree (``t1.t2 + t2.t3 > sqrt(2)``, supplement Fig. 10);
+3. :func:`remove_spurs` with ``N_p``: the paper's step 2 for short protruding paths;
+4. :func:`bridge`: beyond the paper - a dangling end whose tangent ray meets another dangling
+   end's ray (a lost corner) or passes next to a vertex (a lost T-junction) within ``delta_r``
+   is joined to it, so step 2 with ``brep=True`` does not delete the curve behind a gap;
+5. :func:`remove_spurs` with ``brep=True``: long protruding paths too (B-Rep: no free ends);
+6. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
+   endpoints closer than ``delta_p`` keep the shortest;
+7. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
+   become one vertex.
+
+All distances are options in units of the cube edge ``l = 2 / resolution``.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, List, Tuple
+
+import numpy as np
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .grid import cube_size
+from .pwl import PWL
+
+__all__ = [
+    "DEFAULTS",
+    "refine",
+    "clean",
+    "reconnect",
+    "bridge",
+    "remove_spurs",
+    "merge_multipaths",
+    "collapse_small_cycles",
+]
+
+#: Default options of :func:`refine` (distances in units of l).
+DEFAULTS: Dict[str, float] = {
+    "delta_r": 4.0,  # reconnection radius (paper: 4l, supplement Tab. 5)
+    "consistency": float(np.sqrt(2.0)),  # t1.t2 + t2.t3 threshold (paper, fixed)
+    "n_p": 5,  # protruding paths with fewer vertices are removed (paper: 5)
+    "delta_p": 2.0,  # multi-path distance (paper: 2l)
+    "brep": True,  # remove long protruding paths too (the paper's experiments)
+    # Tangent of a dangling end: the chord over its last `tangent_steps` edges (3 edges
+    # ~ 3l average out a cube point's position noise yet stay local).
+    "tangent_steps": 3,
+    # Bridging: a ray counts as meeting a point (or another ray) within one cube edge - the
+    # largest error of a cube point that still lies in the right cube's neighbourhood.
+    "bridge_tol": 1.0,
+    # Coincident vertices: closer than this fraction of l (float noise, repeated points).
+    "merge_tol": 1e-6,
+    # Small cycles: vertices within a ball of radius sqrt(3) l (one 2x2x2 block of cubes).
+    "cycle_radius": float(np.sqrt(3.0)),
+    # Every step either removes structure or joins two dangling ends, so a few rounds reach
+    # the fixed point; the cap is a hard guarantee that `refine` terminates.
+    "max_rounds": 8,
+}
+
+
+# ---------------------------------------------------------------------- graph helpers
+def _simple_edges(edges: np.ndarray) -> np.ndarray:
+    """Edges without self-loops and duplicates, each stored as (min, max), sorted."""
+    if len(edges) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    e = np.sort(edges, axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    return np.unique(e, axis=0) if len(e) else np.zeros((0, 2), dtype=np.int64)
+
+
+def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
+    """Drop vertices without edges, renumbering the rest in order."""
+    keep = np.zeros(len(vertices), dtype=bool)
+    keep[edges.ravel()] = True
+    new = np.cumsum(keep) - 1
+    return PWL(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
+
+
+def _adjacency(n: int, edges: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """CSR neighbour lists (indptr (n+1,), indices) of an undirected edge list."""
+    both = np.concatenate([edges, edges[:, ::-1]]) if len(edges) else np.zeros((0, 2), dtype=np.int64)
+    order = np.argsort(both[:, 0], kind="stable")
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(both[:, 0], minlength=n))])
+    return ptr, both[order, 1]
+
+
+def _chain_back(v: int, ptr: List[int], nbr: List[int], deg: List[int], steps: int) -> Tuple[int, List[int]]:
+    """Walk from a degree-1 vertex into the graph through degree-2 vertices.
+
+    Returns the vertex reached after at most ``steps`` edges and the vertices visited. The walk
+    ends after ``steps`` edges or at a vertex of degree != 2, so it terminates.
+    """
+    prev, cur, seen = -1, v, [v]
+    for _ in range(steps):
+        nxt = -1
+        for k in range(ptr[cur], ptr[cur + 1]):
+            if nbr[k] != prev:
+                nxt = nbr[k]
+                break
+        if nxt < 0 or nxt == v:
+            break
+        prev, cur = cur, nxt
+        seen.append(cur)
+        if deg[cur] != 2:
+            break
+    return cur, seen
+
+
+def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
+    """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails."""
+    deg = pwl.degrees()
+    ends = np.flatnonzero(deg == 1)
+    if len(ends) == 0:
+        return ends, np.zeros((0, 3)), []
+    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
+    ptr_l, nbr_l, deg_l = ptr.tolist(), nbr.tolist(), deg.tolist()
+    back = np.empty(len(ends), dtype=np.int64)
+    tails = []
+    for i, v in enumerate(ends.tolist()):
+        back[i], seen = _chain_back(v, ptr_l, nbr_l, deg_l, steps)
+        tails.append(seen)
+    t = pwl.vertices[ends] - pwl.vertices[back]
+    norm = np.linalg.norm(t, axis=1, keepdims=True)
+    t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
+    return ends, t, tails
+
+
+# ---------------------------------------------------------------------- steps
+def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -> PWL:
+    """Merge coincident vertices (closer than ``merge_tol * l``), drop self-loops, duplicate
+    edges and isolated vertices."""
+    v, e = pwl.vertices, pwl.edges
+    if len(v) and merge_tol > 0:
+        pairs = cKDTree(v).query_pairs(merge_tol * cube_size(resolution), output_type="ndarray")
+        if len(pairs):
+            adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(v), len(v)))
+            _, label = connected_components(adj, directed=False)
+            # Keep the first vertex of each cluster (a cluster is within float noise anyway).
+            _, first = np.unique(label, return_index=True)
+            rep = first[label]
+            e = rep[e]
+    return _compact(v, _simple_edges(e))
+
+
+def reconnect(
+    pwl: PWL,
+    resolution: int,
+    delta_r: float = DEFAULTS["delta_r"],
+    consistency: float = DEFAULTS["consistency"],
+    tangent_steps: int = DEFAULTS["tangent_steps"],
+) -> PWL:
+    """Paper step 1: join degree-1 vertices p1, p2 with |p1 p2| < delta_r l and
+    t1.t2 + t2.t3 > consistency, where t1 / t3 are the curve tangents at p1 / p2 and t2 the
+    unit vector p1 -> p2. Pairs are taken best-consistency first, each vertex at most once."""
+    ends, out, _ = _dangling(pwl, tangent_steps)
+    if len(ends) < 2:
+        return pwl
+    pos = pwl.vertices[ends]
+    pairs = cKDTree(pos).query_pairs(delta_r * cube_size(resolution), output_type="ndarray")
+    if len(pairs) == 0:
+        return pwl
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = pos[j] - pos[i]
+    dist = np.linalg.norm(d, axis=1)
+    t2 = np.divide(d, dist[:, None], out=np.zeros_like(d), where=dist[:, None] > 0)
+    # t1 = outward tangent at p1; t3 = tangent at p2 in the travel direction = -outward(p2).
+    score = np.einsum("ij,ij->i", out[i], t2) - np.einsum("ij,ij->i", out[j], t2)
+    ok = score > consistency
+    new = _greedy_pairs(i[ok], j[ok], -score[ok], len(ends))
+    if not new:
+        return pwl
+    e = np.concatenate([pwl.edges, ends[np.asarray(new)]])
+    return PWL(pwl.vertices, _simple_edges(e))
+
+
+def _greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> List[Tuple[int, int]]:
+    """Pairs (i, j) in increasing cost, skipping any that reuses an index (one pass: terminates)."""
+    used = np.zeros(n, dtype=bool)
+    out = []
+    for k in np.argsort(cost, kind="stable").tolist():
+        a, b = int(i[k]), int(j[k])
+        if not used[a] and not used[b]:
+            used[a] = used[b] = True
+            out.append((a, b))
+    return out
+
+
+def bridge(
+    pwl: PWL,
+    resolution: int,
+    delta_r: float = DEFAULTS["delta_r"],
+    bridge_tol: float = DEFAULTS["bridge_tol"],
+    tangent_steps: int = DEFAULTS["tangent_steps"],
+) -> PWL:
+    """Close gaps the paper's tangent test cannot: lost corners and lost T-junctions.
+
+    - Corner: two dangling ends whose tangent rays pass within ``bridge_tol * l`` of each
+      other at most ``delta_r * l`` ahead of both (and are not parallel) are joined through a
+      new vertex at the meeting point.
+    - T-junction: a dangling end whose ray passes within ``bridge_tol * l`` of a vertex at
+      most ``delta_r * l`` ahead (not on its own tail) is joined to the nearest such vertex.
+    """
+    ends, out, tails = _dangling(pwl, tangent_steps)
+    if len(ends) == 0:
+        return pwl
+    l = cube_size(resolution)
+    reach, tol = delta_r * l, bridge_tol * l
+    v = pwl.vertices
+    pos = v[ends]
+    new_v: List[np.ndarray] = []
+    new_e: List[Tuple[int, int]] = []
+    used = np.zeros(len(ends), dtype=bool)
+
+    # Corners: closest approach of two rays p_a + s o_a, p_b + u o_b with s, u in (0, reach].
+    if len(ends) >= 2:
+        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
+        cand = []
+        for a, b in pairs.tolist():
+            oa, ob = out[a], out[b]
+            c = float(oa @ ob)
+            if abs(c) > np.cos(np.radians(15.0)):  # near-parallel: the tangent test's business
+                continue
+            w = pos[a] - pos[b]
+            den = 1.0 - c * c
+            s = (c * float(ob @ w) - float(oa @ w)) / den
+            u = (float(ob @ w) - c * float(oa @ w)) / den
+            if not (0.0 < s <= reach and 0.0 < u <= reach):
+                continue
+            qa, qb = pos[a] + s * oa, pos[b] + u * ob
+            gap = float(np.linalg.norm(qa - qb))
+            if gap <= tol:
+                cand.append((s + u + gap, a, b, 0.5 * (qa + qb)))
+        cand.sort(key=lambda x: x[0])
+        for _, a, b, m in cand:  # one pass over a finite list
+            if used[a] or used[b]:
+                continue
+            used[a] = used[b] = True
+            idx = len(v) + len(new_v)
+            new_v.append(m)
+            new_e += [(int(ends[a]), idx), (idx, int(ends[b]))]
+
+    # T-junctions: nearest vertex ahead of the ray, off the end's own tail.
+    tree = cKDTree(v)
+    for a in np.flatnonzero(~used).tolist():
+        p, o = pos[a], out[a]
+        if not np.any(o):
+            continue
+        near = tree.query_ball_point(p + 0.5 * reach * o, 0.5 * reach + tol)
+        own = set(tails[a])
+        best, best_d = -1, np.inf
+        for q in near:
+            if q in own:
+                continue
+            d = v[q] - p
+            s = float(d @ o)
+            if not (0.0 < s <= reach):
+                continue
+            if float(np.linalg.norm(d - s * o)) > tol:
+                continue
+            dist = float(np.linalg.norm(d))
+            if dist < best_d:
+                best, best_d = q, dist
+        if best >= 0:
+            new_e.append((int(ends[a]), best))
+    if not new_e:
+        return pwl
+    verts = np.concatenate([v, np.asarray(new_v).reshape(-1, 3)])
+    return PWL(verts, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
+
+
+def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False) -> PWL:
+    """Paper step 2: remove paths from a degree-1 vertex to a vertex of degree != 2 (through
+    degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` every path from a
+    degree-1 vertex to a junction (degree > 2). Isolated open paths with at least ``n_p``
+    vertices are kept either way (a curve whose ends were lost is still a curve)."""
+    if pwl.num_edges == 0:
+        return pwl
+    deg = pwl.degrees()
+    drop = np.zeros(pwl.num_edges, dtype=bool)
+    lookup = _EdgeLookup(pwl.edges)
+    for path in pwl.paths():
+        if path[0] == path[-1] and len(path) > 1:
+            continue  # closed loop
+        d0, d1 = deg[path[0]], deg[path[-1]]
+        if d0 != 1 and d1 != 1:
+            continue
+        junction = max(d0, d1) > 2
+        if len(path) < n_p or (brep and junction):
+            drop[lookup(path)] = True
+    if not drop.any():
+        return pwl
+    return _compact(pwl.vertices, pwl.edges[~drop])
+
+
+class _EdgeLookup:
+    """Edge indices of the consecutive vertex pairs of a path (edges must be simple)."""
+
+    def __init__(self, edges: np.ndarray) -> None:
+        self.key = self._keys(edges)
+        self.order = np.argsort(self.key, kind="stable")
+        self.sorted = self.key[self.order]
+
+    @staticmethod
+    def _keys(edges: np.ndarray) -> np.ndarray:
+        e = np.sort(edges, axis=1).astype(np.int64)
+        return e[:, 0] * (1 << 31) + e[:, 1]
+
+    def __call__(self, path: np.ndarray) -> np.ndarray:
+        q = self._keys(np.stack([path[:-1], path[1:]], axis=1))
+        pos = np.clip(np.searchsorted(self.sorted, q), 0, len(self.sorted) - 1)
+        return self.order[pos]
+
+
+def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta_p"]) -> PWL:
+    """Paper step 3: of several paths joining the same two endpoints (degree > 2) whose
+    symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
+    a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
+    if pwl.num_edges == 0:
+        return pwl
+    deg = pwl.degrees()
+    v = pwl.vertices
+    groups: Dict[Tuple[int, int], List[np.ndarray]] = {}
+    lim = delta_p * cube_size(resolution)
+    drop_paths: List[np.ndarray] = []
+    for path in pwl.paths():
+        a, b = int(path[0]), int(path[-1])
+        if deg[a] <= 2 or deg[b] <= 2:
+            continue
+        if a == b:
+            if np.max(np.linalg.norm(v[path] - v[a], axis=1)) < lim:
+                drop_paths.append(path)
+            continue
+        groups.setdefault((min(a, b), max(a, b)), []).append(path)
+    for paths in groups.values():
+        if len(paths) < 2:
+            continue
+        lengths = [float(np.linalg.norm(np.diff(v[p], axis=0), axis=1).sum()) for p in paths]
+        order = np.argsort(lengths, kind="stable").tolist()
+        kept: List[np.ndarray] = []
+        for k in order:  # shortest first; a path close to a kept one is dropped
+            p = paths[k]
+            if any(_mean_distance(v[p], v[q]) < lim for q in kept):
+                drop_paths.append(p)
+            else:
+                kept.append(p)
+    if not drop_paths:
+        return pwl
+    lookup = _EdgeLookup(pwl.edges)
+    drop = np.zeros(pwl.num_edges, dtype=bool)
+    for p in drop_paths:
+        drop[lookup(p)] = True
+    return _compact(v, pwl.edges[~drop])
+
+
+def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Symmetric mean nearest-vertex distance between two small point sets."""
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    return 0.5 * float(d.min(axis=1).mean() + d.min(axis=0).mean())
+
+
+def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAULTS["cycle_radius"]) -> PWL:
+    """Contract triangles and squares lying in one 2x2x2 block of cubes to a single vertex.
+
+    An edge lies on a triangle when (A^2)_uv > 0 and on a square when (A^3)_uv exceeds the
+    deg(u) + deg(v) - 1 back-and-forth walks. Clusters of such edges whose vertices all lie
+    within ``cycle_radius * l`` of their centroid become one vertex at that centroid; larger
+    clusters (parallel double tracks) are left to :func:`merge_multipaths`.
+    """
+    n, e = pwl.num_vertices, pwl.edges
+    if len(e) < 3:
+        return pwl
+    a = csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    a = a + a.T
+    a2 = a @ a
+    a3 = a2 @ a
+    deg = pwl.degrees()
+    u, w = e[:, 0], e[:, 1]
+    tri = np.asarray(a2[u, w]).ravel() > 0
+    sq = np.asarray(a3[u, w]).ravel() - (deg[u] + deg[w] - 1) > 0
+    on = tri | sq
+    if not on.any():
+        return pwl
+    sub = coo_matrix((np.ones(on.sum()), (u[on], w[on])), shape=(n, n))
+    _, label = connected_components(sub, directed=False)
+    member = np.zeros(n, dtype=bool)
+    member[e[on].ravel()] = True
+    lab = np.where(member, label, -1)
+    v = pwl.vertices.copy()
+    rep = np.arange(n)
+    lim = cycle_radius * cube_size(resolution)
+    changed = False
+    for c in np.unique(lab[member]).tolist():
+        idx = np.flatnonzero(lab == c)
+        centre = v[idx].mean(axis=0)
+        if np.max(np.linalg.norm(v[idx] - centre, axis=1)) > lim:
+            continue
+        rep[idx] = idx[0]
+        v[idx[0]] = centre
+        changed = True
+    if not changed:
+        return pwl
+    return _compact(v, _simple_edges(rep[e]))
+
+
+# ---------------------------------------------------------------------- driver
+def refine(pwl: PWL, resolution: int, **options) -> PWL:
+    """Refine a PWL graph to a fixed point of the steps in the module docstring.
+
+    ``options`` override :data:`DEFAULTS` (unknown names raise ``ValueError``). Never raises
+    on a valid :class:`PWL` and always terminates: every step is a finite pass, and the
+    rounds stop when a round changes nothing or after ``max_rounds``.
+    """
+    if not isinstance(pwl, PWL):
+        raise TypeError(f"refine expects a PWL, got {type(pwl).__name__}")
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
+        raise ValueError(f"resolution must be a positive int, got {resolution!r}")
+    unknown = set(options) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown refine option(s): {sorted(unknown)}; known: {sorted(DEFAULTS)}")
+    o = {**DEFAULTS, **options}
+    r = int(resolution)
+    g = clean(pwl, r, o["merge_tol"])
+    for _ in range(int(o["max_rounds"])):
+        before = (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum())
+        g = collapse_small_cycles(g, r, o["cycle_radius"])
+        g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
+        g = remove_spurs(g, r, o["n_p"], brep=False)
+        g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
+        g = clean(g, r, o["merge_tol"])
+        g = remove_spurs(g, r, o["n_p"], brep=bool(o["brep"]))
+        g = merge_multipaths(g, r, o["delta_p"])
+        if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
+            break
+    return g
