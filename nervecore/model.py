@@ -1,0 +1,712 @@
+"""The NerVE network's backend-neutral half: config, registry, network inputs, weights, outputs.
+
+Paper Sec. 3.2 and supplement A.1. A backend (``backends/nervecore_torch``,
+``backends/nervecore_jax``) implements only the layers: it receives ready NumPy arrays
+(:class:`NetworkInputs`, :class:`Targets`) computed here, and returns dense NumPy arrays
+(:class:`NetworkOutputs`), so every framework sees the same kNN, pooling indices and masks
+and differs only in the arithmetic.
+
+Contract for a backend class (a subclass of :class:`Model`)::
+
+    _set_weights(weights)        # named float32 arrays in the layout of weight_shapes(config)
+    _get_weights() -> dict       # the same names and shapes
+    _forward(inputs, mask_e)     # -> NetworkOutputs; mask_e None = predicted occupancy (inference)
+    _train_step(inputs, targets) # one Adam step (batch 1) -> dict of float losses
+    _get_optimizer_state() / _set_optimizer_state(state)   # Adam moments, same names (optional)
+
+Weight layout (shared by every backend, see :func:`weight_shapes`): dense layers compute
+``y = x @ W + b`` with ``W`` of shape (in, out); 3x3x3 convolutions are cross-correlations
+with ``W`` of shape (3, 3, 3, in, out) indexed (di, dj, dk) along the grid axes (i, j, k)
+and zero padding 1. Initial weights are drawn here with NumPy, so ``create_model(b, seed=s)``
+gives the same network for every backend ``b``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import importlib.util
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .grid import NerveGrid, cube_index
+from .metrics import surface_mask
+from .transform import Normalization, normalization_for
+
+__all__ = [
+    "ModelConfig",
+    "Model",
+    "NetworkInputs",
+    "Targets",
+    "NetworkOutputs",
+    "available_backends",
+    "create_model",
+    "load_model",
+    "default_weights_path",
+    "prepare_inputs",
+    "prepare_targets",
+    "init_weights",
+    "weight_shapes",
+    "read_weights",
+    "write_weights",
+    "lower_neighbours",
+    "outputs_to_grid",
+    "check_points",
+]
+
+WEIGHTS_FORMAT = "nervecore.weights"
+WEIGHTS_VERSION = 1
+ENTRY_POINT_GROUP = "nervecore.backends"
+
+# name -> (module:attribute of the Model subclass, pip extra, framework module it needs).
+# Entry points in the group ``nervecore.backends`` override / extend this map.
+_BUILTIN_BACKENDS: Dict[str, tuple] = {
+    "torch": ("nervecore_torch:TorchModel", "torch", "torch"),
+    "jax": ("nervecore_jax:JaxModel", "jax", "jax"),
+}
+
+# The packaged default weights live here (one file per resolution); none are shipped yet.
+_WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+# ---------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and training hyper-parameters; ``width=128`` is the paper's configuration.
+
+    ``input_features``: ``"both"`` feeds each neighbour as (neighbour - point) * r and
+    (neighbour - centre of the point's cube) * r (6 channels; the authors' point network uses
+    the second form, and without it a shared encoder cannot place the edge point inside its
+    cube); ``"point"`` feeds only (neighbour - point) * r (3 channels, the paper's text).
+    ``separate_encoders`` gives each decoder its own encoder, as the authors' three networks.
+    """
+
+    resolution: int = 32
+    width: int = 32
+    k: int = 8
+    point_layers: int = 4
+    conv_layers: int = 3
+    decoder_layers: int = 5
+    negative_slope: float = 0.01
+    input_features: str = "both"
+    separate_encoders: bool = False
+    learning_rate: float = 5e-4
+    threshold: float = 0.5
+    extent: float = 0.9
+
+    def __post_init__(self) -> None:
+        for name in ("resolution", "width", "k", "point_layers", "conv_layers", "decoder_layers"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"model config: {name} must be a positive int, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        if self.decoder_layers < 1:
+            raise ValueError("model config: decoder_layers must be >= 1")
+        if self.input_features not in ("both", "point"):
+            raise ValueError(f"model config: input_features must be 'both' or 'point', got {self.input_features!r}")
+        for name, lo, hi in (("threshold", 0.0, 1.0), ("extent", 0.0, 1.0)):
+            v = float(getattr(self, name))
+            if not lo < v <= hi:
+                raise ValueError(f"model config: {name} must lie in ({lo}, {hi}], got {v!r}")
+            object.__setattr__(self, name, v)
+        for name in ("negative_slope", "learning_rate"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0 or (name == "learning_rate" and v == 0):
+                raise ValueError(f"model config: {name} must be finite and {'positive' if name == 'learning_rate' else '>= 0'}, got {v!r}")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "separate_encoders", bool(self.separate_encoders))
+
+    @property
+    def in_features(self) -> int:
+        return 6 if self.input_features == "both" else 3
+
+    @property
+    def num_encoders(self) -> int:
+        return 3 if self.separate_encoders else 1
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"model config: unknown option(s) {', '.join(unknown)}; known: {', '.join(sorted(names))}")
+        return cls(**d)
+
+
+# ---------------------------------------------------------------------- weights
+def weight_shapes(config: ModelConfig) -> Dict[str, tuple]:
+    """Names and shapes of every parameter, in a fixed order (the shared weight layout).
+
+    ``encoder{e}.point{i}`` (dense, per neighbour), ``encoder{e}.conv{i}`` (3x3x3 conv),
+    ``occupancy{i}``, ``orientation{i}``, ``point{i}`` (decoders); each with ``.weight`` and
+    ``.bias``. Encoder ``e`` feeds decoders occupancy/orientation/point for e = 0/1/2 when
+    separate, else encoder 0 feeds all three.
+    """
+    c = config.width
+    shapes: Dict[str, tuple] = {}
+    for e in range(config.num_encoders):
+        fan = config.in_features
+        for i in range(config.point_layers):
+            shapes[f"encoder{e}.point{i}.weight"] = (fan, c)
+            shapes[f"encoder{e}.point{i}.bias"] = (c,)
+            fan = c
+        for i in range(config.conv_layers):
+            shapes[f"encoder{e}.conv{i}.weight"] = (3, 3, 3, c, c)
+            shapes[f"encoder{e}.conv{i}.bias"] = (c,)
+    for name, fan_in, out in (("occupancy", c, 1), ("orientation", 2 * c, 1), ("point", c, 3)):
+        fan = fan_in
+        for i in range(config.decoder_layers):
+            last = i == config.decoder_layers - 1
+            width = out if last else c
+            shapes[f"{name}{i}.weight"] = (fan, width)
+            shapes[f"{name}{i}.bias"] = (width,)
+            fan = width
+    return shapes
+
+
+def init_weights(config: ModelConfig, seed: int = 0) -> Dict[str, np.ndarray]:
+    """Initial weights, the same for every backend: uniform He init for layers followed by a
+    LeakyReLU, gain 1 for the decoders' last layers (no activation), zero biases."""
+    rng = np.random.default_rng(seed)
+    leaky_gain = math.sqrt(2.0 / (1.0 + config.negative_slope**2))
+    last = {f"{d}{config.decoder_layers - 1}.weight" for d in ("occupancy", "orientation", "point")}
+    out = {}
+    for name, shape in weight_shapes(config).items():
+        if name.endswith(".bias"):
+            out[name] = np.zeros(shape, dtype=np.float32)
+        else:
+            fan_in = int(np.prod(shape[:-1]))
+            bound = (1.0 if name in last else leaky_gain) * math.sqrt(3.0 / fan_in)
+            out[name] = rng.uniform(-bound, bound, size=shape).astype(np.float32)
+    return out
+
+
+def _check_weights(weights: Dict[str, np.ndarray], config: ModelConfig, source: str) -> Dict[str, np.ndarray]:
+    shapes = weight_shapes(config)
+    missing = [n for n in shapes if n not in weights]
+    extra = [n for n in weights if n not in shapes]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"missing {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
+        if extra:
+            parts.append(f"unexpected {', '.join(extra[:5])}{' ...' if len(extra) > 5 else ''}")
+        raise ValueError(f"{source}: weights do not match the config ({'; '.join(parts)})")
+    out = {}
+    for name, shape in shapes.items():
+        w = np.asarray(weights[name])
+        if w.shape != shape:
+            raise ValueError(f"{source}: weight {name} has shape {w.shape}, the config needs {shape}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"{source}: weight {name} contains NaN or inf")
+        out[name] = w.astype(np.float32)
+    return out
+
+
+def write_weights(
+    path: str | os.PathLike,
+    config: ModelConfig,
+    weights: Dict[str, np.ndarray],
+    optimizer: Optional[Dict[str, np.ndarray]] = None,
+    extra: Optional[dict] = None,
+) -> Path:
+    """Write one .npz at exactly ``path``: the named float32 weights, the config as JSON.
+
+    Keys: ``__format__``, ``__version__``, ``__config__`` (JSON), ``__extra__`` (JSON, e.g. the
+    epoch of a checkpoint), every weight by its name, and optionally the Adam state as
+    ``adam.step`` plus ``adam.m.<name>`` / ``adam.v.<name>``. Atomic: never half-written.
+    """
+    from .io import atomic_write
+
+    path = Path(path)
+    weights = _check_weights(weights, config, "write_weights")
+    data: Dict[str, np.ndarray] = {
+        "__format__": np.array(WEIGHTS_FORMAT),
+        "__version__": np.array(WEIGHTS_VERSION),
+        "__config__": np.array(json.dumps(config.to_dict(), sort_keys=True)),
+        "__extra__": np.array(json.dumps(extra or {}, sort_keys=True)),
+    }
+    data.update(weights)
+    if optimizer:
+        for key, value in optimizer.items():
+            data[f"adam.{key}"] = np.asarray(value, dtype=np.float32)
+    with atomic_write(path, "wb") as fh:
+        np.savez(fh, **data)
+    return path
+
+
+def read_weights(path: str | os.PathLike) -> tuple:
+    """Read a file written by :func:`write_weights` -> (config, weights, optimizer or None, extra)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no weights file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            if "__format__" not in d.files or str(d["__format__"]) != WEIGHTS_FORMAT:
+                raise ValueError(f"{path} is not a nervecore weights file")
+            version = int(d["__version__"])
+            if version > WEIGHTS_VERSION:
+                raise ValueError(f"{path}: weights format version {version} is newer than this nervecore ({WEIGHTS_VERSION})")
+            config = ModelConfig.from_dict(json.loads(str(d["__config__"])))
+            extra = json.loads(str(d["__extra__"])) if "__extra__" in d.files else {}
+            weights = {n: d[n] for n in d.files if not n.startswith("__") and not n.startswith("adam.")}
+            opt = {n[5:]: d[n] for n in d.files if n.startswith("adam.")}
+    except (OSError, KeyError, json.JSONDecodeError, EOFError) as exc:
+        raise ValueError(f"cannot read weights file {path}: {exc}") from exc
+    except ValueError as exc:
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"cannot read weights file {path}: {exc}") from exc
+    return config, _check_weights(weights, config, str(path)), (opt or None), extra
+
+
+# ---------------------------------------------------------------------- network inputs
+@dataclass(frozen=True)
+class NetworkInputs:
+    """Everything a backend needs for one point cloud, in the grid frame.
+
+    ``features`` (N, k, F) float32 per-neighbour inputs (see :class:`ModelConfig`);
+    ``cube`` (N,) int64 C-order flat cube index of each point (for mean pooling);
+    ``inverse_count`` (r^3,) float32: 1 / points in the cube, 0 for empty cubes, so
+    mean pooling is a scatter-add times this; ``mask_o`` (r, r, r) bool, M_o;
+    ``points`` (N, 3) float64 grid-frame points; ``transform`` the input -> grid map.
+    """
+
+    resolution: int
+    features: np.ndarray
+    cube: np.ndarray
+    inverse_count: np.ndarray
+    mask_o: np.ndarray
+    points: np.ndarray
+    transform: Normalization
+
+    @property
+    def num_points(self) -> int:
+        return len(self.points)
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Ground truth for one shape: ``occupancy`` (r, r, r) and ``orientation`` (r, r, r, 3)
+    as float32 0/1, ``points`` (r, r, r, 3) float32 cube-local [-1, 1] edge points (0 where
+    unoccupied), ``mask_e`` (r, r, r) bool = GT occupancy (M_e = M_p during training), and
+    the GT ``grid`` itself."""
+
+    occupancy: np.ndarray
+    orientation: np.ndarray
+    points: np.ndarray
+    mask_e: np.ndarray
+    grid: NerveGrid
+
+
+@dataclass(frozen=True)
+class NetworkOutputs:
+    """Dense network outputs: ``occupancy_prob`` (r, r, r), 0 outside M_o;
+    ``orientation_prob`` (r, r, r, 3) and ``points`` (r, r, r, 3) cube-local, clipped to
+    [-1, 1], both 0 outside M_e; ``mask_e`` (r, r, r) bool the cubes they were decoded for.
+    A face on the grid's lower boundary is decoded against a zero neighbour feature."""
+
+    occupancy_prob: np.ndarray
+    orientation_prob: np.ndarray
+    points: np.ndarray
+    mask_e: np.ndarray
+
+
+def check_points(points, name: str = "points") -> np.ndarray:
+    """A finite, non-empty (N, 3) float64 array, or a ValueError saying what is wrong."""
+    try:
+        arr = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} cannot be read as numbers ({exc})") from None
+    if arr.ndim != 2 or arr.shape[-1] != 3:
+        raise ValueError(f"{name} must be an (N, 3) array of xyz coordinates, got shape {arr.shape}")
+    if len(arr) == 0:
+        raise ValueError(f"{name} is empty: the network needs at least one point")
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
+        raise ValueError(f"{name} contains NaN or inf in {int(bad.sum())} of {len(arr)} rows (first: row {int(np.argmax(bad))})")
+    return arr
+
+
+def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalization] = None) -> NetworkInputs:
+    """Normalise a raw cloud (bbox centre, longest side to [-extent, extent]) and build the inputs.
+
+    kNN uses a KD-tree over the cloud and includes each point itself (its row is zero in
+    the (neighbour - point) channels); clouds with fewer than k points repeat neighbours,
+    which the max over neighbours ignores. ``transform`` overrides the normalisation.
+    """
+    pts = check_points(points)
+    if transform is None:
+        transform = normalization_for(pts, extent=config.extent)
+    g = transform.to_grid(pts)
+    if np.abs(g).max() > 1.0:
+        raise ValueError("points leave the grid [-1, 1]^3 under the given transform")
+    r = config.resolution
+    k_eff = min(config.k, len(g))
+    _, nn = cKDTree(g).query(g, k=k_eff)
+    nn = np.asarray(nn, dtype=np.int64).reshape(len(g), k_eff)
+    if k_eff < config.k:
+        nn = np.concatenate([nn, np.repeat(nn[:, :1], config.k - k_eff, axis=1)], axis=1)
+    g32 = g.astype(np.float32)
+    neighbours = g32[nn]  # (N, k, 3)
+    idx = cube_index(g, r)
+    rel_point = (neighbours - g32[:, None, :]) * np.float32(r)
+    if config.input_features == "both":
+        centres = ((idx + 0.5) * (2.0 / r) - 1.0).astype(np.float32)
+        rel_cube = (neighbours - centres[:, None, :]) * np.float32(r)
+        features = np.concatenate([rel_point, rel_cube], axis=2)
+    else:
+        features = rel_point
+    flat = (idx[:, 0] * r + idx[:, 1]) * r + idx[:, 2]
+    counts = np.bincount(flat, minlength=r**3).astype(np.float32)
+    inv = np.divide(1.0, counts, out=np.zeros_like(counts), where=counts > 0)
+    return NetworkInputs(
+        resolution=r,
+        features=np.ascontiguousarray(features, dtype=np.float32),
+        cube=flat.astype(np.int64),
+        inverse_count=inv,
+        mask_o=surface_mask(g, r),
+        points=g,
+        transform=transform,
+    )
+
+
+def prepare_targets(curves, transform: Normalization, resolution: int) -> Targets:
+    """Encode a shape's curves (input frame, like its points) with the points' normalisation."""
+    from .encode import encode
+
+    polys = check_curves_input(curves)
+    grid = encode([transform.to_grid(c) for c in polys], resolution)
+    grid.transform = transform
+    occ = grid.occupancy
+    local = np.zeros((resolution,) * 3 + (3,), dtype=np.float32)
+    if occ.any():
+        local[occ] = np.clip(grid.grid_to_local(grid.occupied_points(), grid.occupied_indices()), -1.0, 1.0)
+    return Targets(
+        occupancy=occ.astype(np.float32),
+        orientation=(grid.orientation & occ[..., None]).astype(np.float32),
+        points=local,
+        mask_e=occ.copy(),
+        grid=grid,
+    )
+
+
+def check_curves_input(curves) -> List[np.ndarray]:
+    """Curves as a list of finite (n, 3) float64 polylines (before normalisation)."""
+    if isinstance(curves, np.ndarray) and curves.ndim == 3 and curves.shape[-1] == 3:
+        curves = list(curves)
+    if isinstance(curves, np.ndarray) and curves.ndim == 2:
+        raise ValueError(f"curves must be a sequence of (n, 3) polylines, got one array of shape {curves.shape}")
+    try:
+        items = list(curves)
+    except TypeError:
+        raise ValueError(f"curves must be a sequence of (n, 3) polylines, got {type(curves).__name__}") from None
+    out = []
+    for i, c in enumerate(items):
+        arr = np.asarray(c, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+            raise ValueError(f"curve {i} must be a non-empty (n, 3) array, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"curve {i} contains NaN or inf")
+        out.append(arr)
+    return out
+
+
+def lower_neighbours(flat: np.ndarray, resolution: int) -> np.ndarray:
+    """(n, 3) flat indices of each cube's lower neighbour along axes i, j, k; ``r^3`` (one past
+    the grid: a zero feature row) where the cube lies on the lower boundary of that axis.
+
+    The orientation decoder reads ``concat(feature[cube], feature[lower neighbour])``.
+    """
+    r = int(resolution)
+    flat = np.asarray(flat, dtype=np.int64)
+    coord = np.stack(np.unravel_index(flat, (r, r, r)), axis=1)
+    strides = np.array([r * r, r, 1], dtype=np.int64)
+    return np.where(coord > 0, flat[:, None] - strides, r**3)
+
+
+def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: float) -> NerveGrid:
+    """Dense network outputs -> a valid :class:`NerveGrid` (grid frame, carrying the transform).
+
+    Occupancy = prob >= threshold inside M_o; a face flag needs prob >= threshold and both
+    of its cubes occupied; points of occupied cubes are mapped from cube-local coordinates
+    (unoccupied cubes hold zeros).
+    """
+    r = inputs.resolution
+    occ_p = np.asarray(outputs.occupancy_prob, dtype=np.float64).reshape(r, r, r)
+    ori_p = np.asarray(outputs.orientation_prob, dtype=np.float64).reshape(r, r, r, 3)
+    local = np.asarray(outputs.points, dtype=np.float64).reshape(r, r, r, 3)
+    occ_p = np.where(inputs.mask_o, occ_p, 0.0)
+    occ = occ_p >= threshold
+    ori = ori_p >= threshold
+    for axis in range(3):
+        lower = np.roll(occ, 1, axis=axis)
+        sl = [slice(None)] * 3
+        sl[axis] = 0
+        lower[tuple(sl)] = False
+        ori[..., axis] &= occ & lower
+    grid = NerveGrid.empty(r)
+    grid.occupancy = occ
+    grid.orientation = ori
+    pts = np.zeros((r, r, r, 3))
+    if occ.any():
+        pts[occ] = grid.local_to_grid(np.clip(local[occ], -1.0, 1.0), np.argwhere(occ))
+    grid.points = pts
+    grid.occupancy_prob = occ_p
+    grid.orientation_prob = ori_p
+    grid.transform = inputs.transform
+    return grid
+
+
+# ---------------------------------------------------------------------- the model
+class Model:
+    """A NerVE network; a backend subclasses it and implements the underscored methods.
+
+    Use :func:`create_model` / :func:`load_model` rather than the constructor.
+    """
+
+    backend: str = "?"
+
+    def __init__(self, config: ModelConfig, seed: int = 0, weights: Optional[Dict[str, np.ndarray]] = None) -> None:
+        if not isinstance(config, ModelConfig):
+            raise TypeError(f"config must be a ModelConfig, got {type(config).__name__}")
+        self.config = config
+        self.seed = int(seed)
+        self.epochs_trained = 0
+        self.steps_trained = 0
+        self._build(weights if weights is not None else init_weights(config, self.seed))
+
+    # -- backend hooks ---------------------------------------------------------------
+    def _build(self, weights: Dict[str, np.ndarray]) -> None:
+        """Create framework state (parameters, optimizer) from named weights."""
+        raise NotImplementedError
+
+    def _get_weights(self) -> Dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def _set_weights(self, weights: Dict[str, np.ndarray]) -> None:
+        raise NotImplementedError
+
+    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
+        raise NotImplementedError
+
+    def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
+        raise NotImplementedError
+
+    def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
+        """Adam state as ``step`` (scalar) and ``m.<name>`` / ``v.<name>``, or None before training."""
+        return None
+
+    def _set_optimizer_state(self, state: Dict[str, np.ndarray]) -> None:
+        pass
+
+    # -- public API --------------------------------------------------------------------
+    @property
+    def resolution(self) -> int:
+        return self.config.resolution
+
+    def get_weights(self) -> Dict[str, np.ndarray]:
+        """Named float32 copies of every parameter (the shared layout)."""
+        return {n: np.array(w, dtype=np.float32) for n, w in self._get_weights().items()}
+
+    def set_weights(self, weights: Dict[str, np.ndarray]) -> None:
+        self._set_weights(_check_weights(weights, self.config, "set_weights"))
+
+    def predict(self, points) -> NerveGrid:
+        """Predict the NerVE grid of a raw point cloud (N, 3) in any frame.
+
+        The cloud is normalised internally; the grid is in grid coordinates and its
+        ``transform`` maps input-frame coordinates into it (``grid.transform.to_input`` maps back).
+        """
+        inputs = prepare_inputs(points, self.config)
+        return outputs_to_grid(self._forward(inputs), inputs, self.config.threshold)
+
+    def predict_inputs(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
+        """Raw dense outputs for prepared inputs (``mask_e`` None = predicted occupancy)."""
+        return self._forward(inputs, mask_e)
+
+    def prepare(self, sample) -> tuple:
+        """(NetworkInputs, Targets) of an object with ``points`` and ``curves`` (input frame)."""
+        for attr in ("points", "curves"):
+            if not hasattr(sample, attr):
+                raise ValueError(f"training samples need .points and .curves; got a {type(sample).__name__} without .{attr}")
+        inputs = prepare_inputs(sample.points, self.config)
+        targets = prepare_targets(sample.curves, inputs.transform, self.config.resolution)
+        return inputs, targets
+
+    def fit(
+        self,
+        samples: Iterable,
+        epochs: int = 1,
+        shuffle: bool = True,
+        progress: Optional[Callable[[int, int, Dict[str, float]], None]] = None,
+        cache: bool = False,
+    ) -> List[float]:
+        """Train with Adam (batch 1); returns the mean total loss of each epoch.
+
+        ``samples``: any iterable of objects with ``points`` (N, 3) and ``curves`` (polylines,
+        same frame); a one-shot iterator is materialised when ``epochs > 1``. Sequences are
+        shuffled per epoch with a generator seeded by (seed, epochs trained so far), so
+        ``fit(s, 2)`` equals ``fit(s, 1); fit(s, 1)``. ``progress(step, total, losses)`` is
+        called after every step (total is None when unknown). ``cache`` keeps the prepared
+        inputs in memory between epochs (kNN and GT encoding run once per shape).
+        """
+        if isinstance(epochs, bool) or not isinstance(epochs, (int, np.integer)) or epochs < 0:
+            raise ValueError(f"epochs must be a non-negative int, got {epochs!r}")
+        if epochs > 1 and iter(samples) is samples:
+            samples = list(samples)
+        prepared: Dict[int, tuple] = {}
+        history = []
+        for _ in range(int(epochs)):
+            order: Optional[np.ndarray] = None
+            total = len(samples) if hasattr(samples, "__len__") else None
+            if shuffle and total is not None and hasattr(samples, "__getitem__"):
+                rng = np.random.default_rng([self.seed, self.epochs_trained])
+                order = rng.permutation(total)
+            items = (samples[int(i)] for i in order) if order is not None else iter(samples)
+            losses = []
+            for step, sample in enumerate(items):
+                key = int(order[step]) if order is not None else step
+                if cache and key in prepared:
+                    inputs, targets = prepared[key]
+                else:
+                    inputs, targets = self.prepare(sample)
+                    if cache:
+                        prepared[key] = (inputs, targets)
+                parts = self._train_step(inputs, targets)
+                self.steps_trained += 1
+                losses.append(parts["loss"])
+                if progress is not None:
+                    progress(step + 1, total, parts)
+            if not losses:
+                raise ValueError("fit got no training samples")
+            self.epochs_trained += 1
+            history.append(float(np.mean(losses)))
+        return history
+
+    def save(self, path: str | os.PathLike, optimizer: bool = False) -> Path:
+        """Write the weights and config to one file at exactly ``path`` (atomic).
+
+        ``optimizer=True`` also stores the Adam state and the epoch/step counters (a checkpoint
+        to resume training from); :func:`load_model` reads both kinds.
+        """
+        opt = self._get_optimizer_state() if optimizer else None
+        extra = {"backend": self.backend, "seed": self.seed, "epochs_trained": self.epochs_trained, "steps_trained": self.steps_trained}
+        return write_weights(path, self.config, self.get_weights(), opt, extra)
+
+    def __repr__(self) -> str:
+        c = self.config
+        return f"{type(self).__name__}(resolution={c.resolution}, width={c.width}, k={c.k}, epochs_trained={self.epochs_trained})"
+
+
+# ---------------------------------------------------------------------- registry
+def _entry_points() -> Dict[str, Any]:
+    try:
+        from importlib.metadata import entry_points
+
+        return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    except Exception:  # pragma: no cover - broken metadata must not break the core
+        return {}
+
+
+def available_backends() -> List[str]:
+    """Backend names known to this install (importable or not)."""
+    return sorted(set(_BUILTIN_BACKENDS) | set(_entry_points()))
+
+
+def _import_source_checkout(module_name: str):
+    """Import ``backends/<module_name>`` of a source checkout that was not pip-installed."""
+    init = Path(__file__).resolve().parents[1] / "backends" / module_name / "__init__.py"
+    if not init.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location(module_name, init, submodule_search_locations=[str(init.parent)])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(module_name, None)
+        raise
+    return module
+
+
+def _backend_class(name: str) -> type:
+    """The Model subclass of backend ``name``, importing its package (and framework) now."""
+    if not isinstance(name, str):
+        raise ValueError(f"backend must be a name such as 'torch' or 'jax', got {name!r}")
+    eps = _entry_points()
+    builtin = _BUILTIN_BACKENDS.get(name)
+    if builtin is None and name not in eps:
+        raise ValueError(f"unknown backend {name!r}; known backends: {', '.join(available_backends())}")
+    target = eps[name].value if name in eps else builtin[0]
+    extra = builtin[1] if builtin else name
+    framework = builtin[2] if builtin else None
+    module_name, _, attr = target.partition(":")
+    hint = f"pip install nervecore[{extra}]"
+    try:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            module = _import_source_checkout(module_name)
+            if module is None:
+                raise ImportError(f"the {name!r} backend ({module_name}) is not installed: {hint}") from None
+    except ModuleNotFoundError as exc:
+        missing = (exc.name or "").split(".")[0]
+        if framework is None or missing == framework:
+            raise ImportError(f"the {name!r} backend needs {missing or 'a missing package'}, which is not installed: {hint}") from None
+        raise
+    cls = getattr(module, attr or "Model", None)
+    if not (isinstance(cls, type) and issubclass(cls, Model)):
+        raise ImportError(f"backend {name!r}: {target} is not a nervecore.model.Model subclass")
+    return cls
+
+
+def create_model(backend: str, resolution: int = 32, seed: int = 0, **config) -> Model:
+    """An untrained NerVE network of ``backend`` ("torch", "jax"); ``config`` keys of :class:`ModelConfig`."""
+    cls = _backend_class(backend)
+    cfg = ModelConfig.from_dict({"resolution": resolution, **config})
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    return cls(cfg, seed=int(seed))
+
+
+def default_weights_path(resolution: int = 32) -> Path:
+    """Where the packaged default weights of a resolution live: ``nervecore/weights/default-r{r}.npz``."""
+    return _WEIGHTS_DIR / f"default-r{int(resolution)}.npz"
+
+
+def load_model(backend: str, weights: Optional[str | os.PathLike] = None) -> Model:
+    """A trained network of ``backend`` from a weights file (any backend's; ``None`` = packaged defaults).
+
+    A checkpoint (saved with ``optimizer=True``) also restores the Adam state and counters.
+    """
+    cls = _backend_class(backend)
+    if weights is None:
+        path = default_weights_path(32)
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"no packaged default weights yet (looked for {path}); train a model with "
+                "`nervecore train --data DIR --out RUN` and pass weights='RUN/model.npz'"
+            )
+    else:
+        path = Path(weights)
+    config, w, opt, extra = read_weights(path)
+    model = cls(config, seed=int(extra.get("seed", 0)), weights=w)
+    model.epochs_trained = int(extra.get("epochs_trained", 0))
+    model.steps_trained = int(extra.get("steps_trained", 0))
+    if opt:
+        model._set_optimizer_state(opt)
+    return model
