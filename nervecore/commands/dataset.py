@@ -1,0 +1,101 @@
+"""``nervecore dataset``: build training data (synthetic parts, ABC meshes, STEP files) and inspect it.
+
+``build`` writes one compressed .npz per shape plus ``manifest.json`` into ``--out``; it is
+resumable (shapes already written are skipped) and never stops on a bad input (those are
+listed in the manifest and at the end). ``info`` summarises a built dataset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+from pathlib import Path
+
+_EPILOG = """examples:
+  nervecore dataset build --source synthetic --count 1000 --out data/synth --workers 2 --seed 0
+  nervecore dataset build --source abc ~/abc/chunk0000 --out data/abc
+  nervecore dataset build --source step parts/ --out data/step --points 16384
+  nervecore dataset info data/synth"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="build and inspect training data sets", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
+    actions = p.add_subparsers(dest="action", metavar="ACTION")
+    b = actions.add_parser("build", help="build a data set (one .npz per shape + manifest.json)",
+                           formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
+    b.add_argument("--source", nargs="+", required=True, metavar=("KIND", "DIR"),
+                   help="synthetic, or abc DIR / step DIR (DIR may also be given with --input)")
+    b.add_argument("--input", default=None, help="input directory for abc and step sources")
+    b.add_argument("--out", required=True, help="output directory (created; existing shapes are kept)")
+    b.add_argument("--count", type=int, default=None, help="number of shapes (required for synthetic)")
+    b.add_argument("--seed", type=int, default=0, help="first seed of synthetic parts; point-sampling seed otherwise")
+    b.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    b.add_argument("--points", type=int, default=32768, help="points per shape (default 32768)")
+    b.add_argument("--sharp-angle", type=float, default=30.0, help="dihedral angle in degrees above which a B-Rep edge is sharp")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(run=run_build)
+    i = actions.add_parser("info", help="summarise a built data set")
+    i.add_argument("dir", help="a directory written by 'nervecore dataset build'")
+    i.set_defaults(run=run_info)
+    p.set_defaults(run=lambda args: _usage(p))
+
+
+def _usage(parser: argparse.ArgumentParser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def run_build(args: argparse.Namespace) -> int:
+    from nervecore.cli import UsageError
+    from nervecore.data.dataset import SOURCES, build
+
+    kind, *rest = args.source
+    if kind not in SOURCES:
+        raise UsageError(f"--source must be one of {', '.join(SOURCES)}, got {kind!r}")
+    if len(rest) > 1 or (rest and args.input):
+        raise UsageError("give one input directory, after --source KIND or with --input")
+    input_dir = rest[0] if rest else args.input
+    if kind == "synthetic":
+        if input_dir:
+            raise UsageError("--source synthetic takes no input directory")
+        if args.count is None:
+            raise UsageError("--source synthetic needs --count N")
+    elif input_dir is None:
+        raise UsageError(f"--source {kind} needs an input directory: --source {kind} DIR")
+    if args.points < 64:
+        raise UsageError(f"--points must be at least 64, got {args.points}")
+    report = build(kind, args.out, input_dir=input_dir, count=args.count, seed=args.seed, workers=args.workers,
+                   n_points=args.points, sharp_angle=args.sharp_angle, progress=not args.quiet)
+    secs = sorted(report.seconds)
+    timing = f", median {secs[len(secs) // 2]:.2f} s per shape" if secs else ""
+    print(f"{args.out}: built {len(report.built)}, already there {len(report.skipped)}, "
+          f"failed {len(report.failed)}{timing}")
+    for rec in report.failed:
+        print(f"  failed {rec['name']}: {rec['error']}")
+    return 0 if not report.failed or report.built or report.skipped else 1
+
+
+def run_info(args: argparse.Namespace) -> int:
+    root = Path(args.dir)
+    manifest = root / "manifest.json"
+    if not manifest.is_file():
+        raise FileNotFoundError(f"{manifest}: no such file (not a built data set?)")
+    try:
+        doc = json.loads(manifest.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{manifest}: not valid JSON ({exc})") from exc
+    samples = doc.get("samples", [])
+    kinds: Counter = Counter()
+    for s in samples:
+        kinds.update(s.get("kinds", {}))
+    curves = [s["num_curves"] for s in samples if "num_curves" in s]
+    print(f"{root}: {len(samples)} samples, {len(doc.get('failed', []))} failed; params {doc.get('params', {})}")
+    if curves:
+        print(f"curves per shape: mean {sum(curves) / len(curves):.1f}, min {min(curves)}, max {max(curves)}")
+    total = sum(kinds.values())
+    if total:
+        print("kinds: " + ", ".join(f"{k} {100 * v / total:.1f}%" for k, v in kinds.most_common()))
+    return 0

@@ -1,0 +1,121 @@
+"""Seeded, composable augmentations of a :class:`Shape` (the paper's stress tests).
+
+* :class:`Noise`: Gaussian noise on the points, sigma in units of the cube edge l = 2 / r
+  (the paper uses l/4 and l/2);
+* :class:`Resample`: keep N points (the paper: 16384, 8192, 4096);
+* :class:`Rotate`: a uniformly random rotation, then points and curves re-normalised together.
+
+Each step is a small frozen object called as ``step(shape, rng)``; :class:`Compose` chains
+them and :func:`augment` runs a chain from a seed, so the same seed gives the same sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..grid import cube_size
+from ..transform import Normalization
+from .shape import Shape, normalize_together
+
+__all__ = ["Noise", "Resample", "Rotate", "Compose", "augment", "random_rotation"]
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Add N(0, (sigma * l)^2) to every point coordinate, l = 2 / resolution (one cube edge)."""
+
+    sigma: float = 0.25
+    resolution: int = 32
+
+    def __post_init__(self) -> None:
+        if not self.sigma >= 0:
+            raise ValueError(f"noise sigma must be >= 0 cube edges, got {self.sigma}")
+        cube_size(self.resolution)  # validates the resolution
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        if self.sigma == 0:
+            return shape
+        std = self.sigma * cube_size(self.resolution)
+        noisy = shape.points + rng.normal(0.0, std, size=shape.points.shape)
+        meta = {**shape.meta, "noise_sigma_cubes": self.sigma, "noise_resolution": self.resolution}
+        return shape.replace(points=noisy.astype(np.float32), meta=meta)
+
+
+@dataclass(frozen=True)
+class Resample:
+    """Keep ``n`` of the points, drawn without replacement (with replacement if there are fewer)."""
+
+    n: int = 8192
+
+    def __post_init__(self) -> None:
+        if int(self.n) < 1:
+            raise ValueError(f"resample needs a positive number of points, got {self.n}")
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        total = shape.num_points
+        if total == 0:
+            raise ValueError(f"shape {shape.name!r} has no points to resample")
+        idx = rng.choice(total, size=int(self.n), replace=int(self.n) > total)
+        normals = None if shape.normals is None else shape.normals[idx]
+        return shape.replace(points=shape.points[idx], normals=normals)
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A rotation matrix drawn uniformly from SO(3) (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 0] = -q[:, 0]
+    return q
+
+
+@dataclass(frozen=True)
+class Rotate:
+    """Rotate points, normals and curves by a random rotation, then re-normalise them together
+    (bounding-box centre at the origin, largest |coordinate| ``extent``), so curves stay in the grid.
+
+    ``transform`` and ``rotation`` are updated so ``shape_to_source`` still maps back.
+    """
+
+    extent: float = 0.95
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        rot = random_rotation(rng)
+        pts = shape.points.astype(np.float64) @ rot.T
+        curves = [c @ rot.T for c in shape.curves]
+        norm = normalize_together(pts, curves, self.extent)
+        # old: x = (R0 s - c) k; rotated then normalised: ((rot R0 s - rot c) k - c2) k2
+        #    = (R' s - (rot c + c2 / k)) (k k2)
+        old = shape.transform
+        center = rot @ old.center + norm.center / old.scale
+        transform = Normalization(center=center, scale=old.scale * norm.scale)
+        r0 = np.eye(3) if shape.rotation is None else shape.rotation
+        normals = None if shape.normals is None else (shape.normals.astype(np.float64) @ rot.T).astype(np.float32)
+        return shape.replace(
+            points=norm.to_grid(pts).astype(np.float32),
+            curves=[norm.to_grid(c) for c in curves],
+            normals=normals,
+            transform=transform,
+            rotation=rot @ r0,
+        )
+
+
+@dataclass(frozen=True)
+class Compose:
+    """Apply steps in order with one generator."""
+
+    steps: Sequence = ()
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        for step in self.steps:
+            shape = step(shape, rng)
+        return shape
+
+
+def augment(shape: Shape, steps, seed: Optional[int | Sequence[int]] = 0) -> Shape:
+    """Run a step (or a list of steps) on ``shape`` with ``numpy.random.default_rng(seed)``."""
+    chain = steps if callable(steps) else Compose(tuple(steps))
+    return chain(shape, np.random.default_rng(seed))

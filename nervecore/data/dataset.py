@@ -1,0 +1,350 @@
+"""Dataset builds (one compressed .npz per shape plus a manifest) and the :class:`Dataset` reader.
+
+A build is a plain map of :func:`build_one` over :func:`plan`'s work items, so any ``map``
+(the builtin, a process pool, a distributed engine's) can run it. It is resumable: a
+shape whose file exists is skipped (files are written atomically, so an existing file is
+complete). A bad input never aborts the build; it is listed under ``failed`` in the manifest.
+
+:class:`Dataset` iterates the samples of a build (or any sample files) and encodes the
+ground-truth :class:`~nervecore.grid.NerveGrid` on the fly at a chosen resolution.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, List, Optional, Sequence
+
+import numpy as np
+
+from ..io import atomic_write
+from .shape import Shape
+
+__all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build"]
+
+SOURCES = ("synthetic", "abc", "step")
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class BuildItem:
+    """One shape to build: its output name and what it is made from (picklable)."""
+
+    name: str
+    source: str
+    seed: int = 0
+    inputs: tuple = ()
+
+
+@dataclass
+class BuildReport:
+    """What a build did: files written now, files already there, inputs that failed."""
+
+    out: Path
+    built: List[dict] = field(default_factory=list)
+    skipped: List[str] = field(default_factory=list)
+    failed: List[dict] = field(default_factory=list)
+
+    @property
+    def seconds(self) -> List[float]:
+        return [r["seconds"] for r in self.built]
+
+
+def plan(source: str, input_dir=None, count: Optional[int] = None, seed: int = 0) -> List[BuildItem]:
+    """The work items of a build, in a fixed order.
+
+    synthetic: ``count`` parts with seeds ``seed, seed+1, ...``; step: every ``*.step``/``*.stp``
+    under ``input_dir``; abc: every ``*_trimesh_*.obj`` under ``input_dir`` paired with the
+    ``*_features_*.yml`` of the same name (anywhere under ``input_dir``). ``count`` limits
+    file sources too.
+    """
+    if source not in SOURCES:
+        raise ValueError(f"unknown source {source!r}; expected one of {SOURCES}")
+    if count is not None and count < 0:
+        raise ValueError(f"count must be >= 0, got {count}")
+    if source == "synthetic":
+        if count is None:
+            raise ValueError("a synthetic build needs a count")
+        if seed < 0:
+            raise ValueError(f"seed must be >= 0, got {seed}")
+        return [BuildItem(f"synth_{s:07d}", "synthetic", seed=s) for s in range(seed, seed + count)]
+    if input_dir is None:
+        raise ValueError(f"a {source} build needs an input directory")
+    root = Path(input_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no such directory")
+    items: List[BuildItem] = []
+    if source == "step":
+        files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in (".step", ".stp"))
+        for p in files:
+            items.append(BuildItem(_name(p, root), "step", seed=seed, inputs=(str(p),)))
+    else:
+        feats = {p.name: p for p in sorted(root.rglob("*_features_*.yml"))}
+        for obj in sorted(root.rglob("*_trimesh_*.obj")):
+            yml = feats.get(obj.name.replace("_trimesh_", "_features_")[: -len(".obj")] + ".yml")
+            items.append(BuildItem(_name(obj, root).replace("_trimesh", ""), "abc", seed=seed,
+                                   inputs=(str(obj), str(yml) if yml else "")))
+    return items if count is None else items[:count]
+
+
+def _name(path: Path, root: Path) -> str:
+    rel = path.relative_to(root).with_suffix("")
+    return "__".join(rel.parts)
+
+
+def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: float = 30.0) -> dict:
+    """Build one shape and write ``out_dir/<name>.npz``; never raises for a bad input.
+
+    Returns a record: name, status ("built" or "failed"), and file, num_points, num_curves,
+    kinds, seconds, family (built) or error (failed).
+    """
+    from .brep import BRepOptions
+
+    start = time.perf_counter()
+    out = Path(out_dir) / f"{item.name}.npz"
+    try:
+        opts = BRepOptions(n_points=n_points, sharp_angle=sharp_angle)
+        if item.source == "synthetic":
+            from .synthetic import synthetic_shape
+
+            shape = synthetic_shape(item.seed, n_points=n_points, options=opts)
+        elif item.source == "step":
+            from .readers import from_step
+
+            shape = from_step(item.inputs[0], n_points=n_points, seed=item.seed, options=opts)
+        elif item.source == "abc":
+            from .readers import from_abc
+
+            obj, yml = item.inputs
+            if not yml:
+                raise FileNotFoundError(f"{obj}: no matching *_features_*.yml file")
+            shape = from_abc(obj, yml, n_points=n_points, seed=item.seed)
+        else:
+            raise ValueError(f"unknown source {item.source!r}")
+        if shape.num_curves == 0:
+            raise ValueError("no sharp curves")
+        shape = shape.replace(name=item.name)
+        shape.save(out)
+    except (KeyboardInterrupt, SystemExit, ImportError):
+        raise
+    except Exception as exc:  # a bad input: list it, keep building
+        return {"name": item.name, "status": "failed", "inputs": list(item.inputs),
+                "error": f"{type(exc).__name__}: {exc}".strip()}
+    return {
+        "name": item.name,
+        "status": "built",
+        "file": out.name,
+        "num_points": shape.num_points,
+        "num_curves": shape.num_curves,
+        "kinds": dict(sorted(Counter(shape.kinds).items())),
+        "seconds": round(time.perf_counter() - start, 4),
+        "family": shape.meta.get("family"),
+    }
+
+
+def build(source: str, out, input_dir=None, count: Optional[int] = None, seed: int = 0, workers: int = 1,
+          n_points: int = 32768, sharp_angle: float = 30.0, progress: bool = True,
+          mapper: Optional[Callable] = None) -> BuildReport:
+    """Build a dataset into ``out``: one ``<name>.npz`` per shape and ``manifest.json``.
+
+    ``mapper(fn, items)`` runs the map (default: the builtin for one worker, a process pool
+    for more); shapes whose file already exists are skipped.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a directory")
+    items = plan(source, input_dir=input_dir, count=count, seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    previous = _read_manifest(out)
+    report = BuildReport(out=out)
+    todo = []
+    for item in items:
+        if (out / f"{item.name}.npz").is_file():
+            report.skipped.append(item.name)
+        else:
+            todo.append(item)
+    fn = functools.partial(build_one, out_dir=str(out), n_points=n_points, sharp_angle=sharp_angle)
+    bar = _progress(len(items), initial=len(report.skipped), enabled=progress, desc=f"dataset {source}")
+    pool = None
+    if mapper is None:
+        if workers > 1 and len(todo) > 1:
+            import multiprocessing
+
+            pool = multiprocessing.get_context("spawn").Pool(min(workers, len(todo)))
+            mapper = functools.partial(pool.imap_unordered, chunksize=1)
+        else:
+            mapper = map
+    params = {"source": source, "input_dir": None if input_dir is None else str(input_dir), "count": count,
+              "seed": seed, "n_points": n_points, "sharp_angle": sharp_angle}
+    try:
+        for record in mapper(fn, todo):
+            (report.built if record["status"] == "built" else report.failed).append(record)
+            bar.update(record["name"])
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+        _write_manifest(out, params, items, report, previous)
+    return report
+
+
+def _read_manifest(out: Path) -> dict:
+    path = out / MANIFEST
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError):
+        return {}  # a damaged manifest is rebuilt from the files
+
+
+def _write_manifest(out: Path, params: dict, items: Sequence[BuildItem], report: BuildReport, previous: dict) -> None:
+    """Merge this run's records with the previous manifest's; order follows the plan."""
+    old = {r["name"]: r for r in previous.get("samples", [])}
+    new = {r["name"]: r for r in report.built}
+    failed = {r["name"]: r for r in report.failed}
+    samples = []
+    names = [it.name for it in items] + sorted(set(old) - {it.name for it in items})
+    for name in names:
+        if name in new:
+            samples.append(new[name])
+        elif (out / f"{name}.npz").is_file():
+            samples.append(old.get(name, {"name": name, "status": "built", "file": f"{name}.npz"}))
+    doc = {"format": "nervecore-dataset", "version": 1, "params": params,
+           "num_samples": len(samples), "samples": samples,
+           "failed": [failed[n] for n in (it.name for it in items) if n in failed]}
+    with atomic_write(out / MANIFEST, "w") as fh:
+        json.dump(doc, fh, indent=1)
+        fh.write("\n")
+
+
+class _progress:
+    """tqdm when it is installed, else a line every few percent on stderr."""
+
+    def __init__(self, total: int, initial: int, enabled: bool, desc: str):
+        self.total, self.done, self.enabled, self.desc = total, initial, enabled, desc
+        self._bar = None
+        self._next = 0
+        if not enabled:
+            return
+        try:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, initial=initial, desc=desc, unit="shape", file=sys.stderr)
+        except ImportError:
+            print(f"{desc}: {initial}/{total} already built", file=sys.stderr)
+
+    def update(self, name: str) -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        if self._bar is not None:
+            self._bar.update(1)
+        elif self.done >= self._next or self.done == self.total:
+            print(f"{self.desc}: {self.done}/{self.total} ({name})", file=sys.stderr)
+            self._next = self.done + max(1, self.total // 20)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+@dataclass
+class Sample:
+    """What training consumes: points, curves (and kinds, normals), and the GT grid."""
+
+    name: str
+    points: np.ndarray
+    curves: List[np.ndarray]
+    kinds: List[str]
+    normals: Optional[np.ndarray] = None
+    grid: object = None  # a NerveGrid, or None when the dataset does not encode
+
+    @classmethod
+    def from_shape(cls, shape: Shape, grid=None) -> "Sample":
+        return cls(shape.name, shape.points, shape.curves, shape.kinds, shape.normals, grid)
+
+
+class Dataset:
+    """The samples of a build (``root/manifest.json``, else every ``*.npz`` in ``root``) or a
+    list of sample files, each loaded with :func:`~nervecore.data.readers.load_sample`,
+    augmented, and encoded at ``resolution`` (``None``: no grid).
+
+    Augmentation is seeded per item from ``(seed, epoch, index)``; call :meth:`set_epoch`
+    to draw new variations while keeping every run reproducible.
+    """
+
+    def __init__(self, root, resolution: Optional[int] = 32, augment: Optional[Callable] = None, seed: int = 0):
+        if isinstance(root, (str, Path)):
+            root = Path(root)
+            if root.is_dir():
+                self.paths = _dataset_files(root)
+            elif root.is_file():
+                self.paths = [root]
+            else:
+                raise FileNotFoundError(f"{root}: no such dataset directory or file")
+        else:
+            self.paths = [Path(p) for p in root]
+        if resolution is not None:
+            from ..grid import cube_size
+
+            cube_size(resolution)  # validates
+        self.resolution = resolution
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def shape(self, index: int) -> Shape:
+        """The stored shape, augmented (no grid)."""
+        from .readers import load_sample
+
+        shape = load_sample(self.paths[index])
+        if self.augment is not None:
+            rng = np.random.default_rng([self.seed, self.epoch, index])
+            shape = self.augment(shape, rng)
+        return shape
+
+    def __getitem__(self, index: int) -> Sample:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"dataset index {index} out of range for {len(self)} samples")
+        index %= len(self)
+        shape = self.shape(index)
+        grid = None
+        if self.resolution is not None:
+            from ..encode import encode
+
+            grid = encode(shape.curves, self.resolution)
+        return Sample.from_shape(shape, grid)
+
+    def __iter__(self) -> Iterator[Sample]:
+        for i in range(len(self)):
+            yield self[i]
+
+
+def _dataset_files(root: Path) -> List[Path]:
+    manifest = root / MANIFEST
+    if manifest.is_file():
+        try:
+            doc = json.loads(manifest.read_text(encoding="utf-8"))
+            files = [root / r["file"] for r in doc.get("samples", []) if "file" in r]
+            return [p for p in files if p.is_file()]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError):
+            pass
+    return sorted(p for p in root.glob("*.npz") if p.is_file())

@@ -1,0 +1,491 @@
+"""Reading and writing point clouds and samples; STEP files and ABC meshes as :class:`Shape`.
+
+* ``read_points`` / ``write_points``: .ply (ascii, binary little/big endian), .xyz/.txt,
+  .npy, .npz (key ``points``), .obj (vertices only).
+* ``save_sample`` / ``load_sample``: the project's compressed .npz sample (points, curves,
+  kinds, normals, transform); ``load_sample`` also reads the dev set's files.
+* ``from_step``: a STEP file through OpenCascade, with the ground truth of :mod:`.brep`.
+* ``from_abc``: an ABC ``*_trimesh_*.obj`` mesh and its ``*_features_*.yml`` file.
+
+Errors a user can fix raise ``FileNotFoundError`` or ``ValueError`` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Optional, Tuple
+
+import numpy as np
+
+from ..io import atomic_write
+from ..transform import Normalization
+from .brep import BRepOptions, require_ocp, sample_surface, shape_from_brep
+from .shape import Shape, kind_code, kind_from_code, normalize_together
+
+__all__ = [
+    "MIN_POINTS",
+    "POINT_FORMATS",
+    "read_points",
+    "write_points",
+    "save_sample",
+    "load_sample",
+    "read_obj_mesh",
+    "from_step",
+    "from_abc",
+]
+
+#: Fewer points than this cannot describe a part's surface.
+MIN_POINTS = 64
+POINT_FORMATS = (".ply", ".xyz", ".txt", ".npy", ".npz", ".obj")
+SAMPLE_VERSION = 1
+
+
+# ----------------------------------------------------------------------------- point clouds
+
+
+def read_points(path, min_points: int = MIN_POINTS) -> np.ndarray:
+    """Points (N, 3) float64 from a .ply, .xyz/.txt, .npy, .npz (key ``points``) or .obj file.
+
+    .xyz/.txt files hold 3 columns (x y z) or 6 (x y z nx ny nz; the normals are dropped).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    readers = {".ply": _read_ply, ".xyz": _read_xyz, ".txt": _read_xyz, ".npy": _read_npy,
+               ".npz": _read_npz, ".obj": _read_obj_vertices}
+    if suffix not in readers:
+        raise ValueError(f"{path}: unknown point-cloud format {suffix!r}; expected one of {POINT_FORMATS}")
+    try:
+        pts = readers[suffix](path)
+    except (ValueError, FileNotFoundError):
+        raise
+    except Exception as exc:  # a corrupt file: say which and why, no deep traceback
+        raise ValueError(f"{path}: cannot read points ({type(exc).__name__}: {exc})") from exc
+    return _check_points(pts, path, min_points)
+
+
+def _check_points(pts, path, min_points: int) -> np.ndarray:
+    try:
+        arr = np.asarray(pts, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: points are not numeric ({exc})") from exc
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{path}: points must have 3 columns (x, y, z), got an array of shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.isfinite(arr).all(axis=1)))
+        raise ValueError(f"{path}: {bad} points contain NaN or inf")
+    if len(arr) < min_points:
+        raise ValueError(f"{path}: {len(arr)} points, need at least {min_points}")
+    return arr
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    return np.load(path, allow_pickle=False)
+
+
+def _read_npz(path: Path) -> np.ndarray:
+    with np.load(path, allow_pickle=False) as data:
+        if "points" not in data.files:
+            raise ValueError(f"{path}: no 'points' array (keys: {', '.join(data.files) or 'none'})")
+        return data["points"]
+
+
+def _read_xyz(path: Path) -> np.ndarray:
+    rows = []
+    ncols = None
+    with open(path, "r", encoding="utf-8", errors="strict") as fh:
+        for lineno, line in enumerate(fh, 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            fields = line.replace(",", " ").split()
+            if ncols is None:
+                ncols = len(fields)
+                if ncols not in (3, 6):
+                    raise ValueError(
+                        f"{path}: line {lineno} has {ncols} columns; expected 3 (x y z) or 6 (x y z nx ny nz)"
+                    )
+            elif len(fields) != ncols:
+                raise ValueError(f"{path}: line {lineno} has {len(fields)} columns, earlier lines {ncols}")
+            try:
+                rows.append([float(v) for v in fields[:3]])
+            except ValueError:
+                raise ValueError(f"{path}: line {lineno} is not numeric: {line[:60]!r}") from None
+    return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
+
+def _read_obj_vertices(path: Path) -> np.ndarray:
+    return read_obj_mesh(path, faces=False)[0]
+
+
+def read_obj_mesh(path, faces: bool = True) -> Tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and triangles (T, 3) (polygons fanned) of a Wavefront .obj file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    verts, tris = [], []
+    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if line.startswith("v "):
+                fields = line.split()
+                if len(fields) < 4:
+                    raise ValueError(f"{path}: line {lineno}: a vertex needs x y z")
+                try:
+                    verts.append((float(fields[1]), float(fields[2]), float(fields[3])))
+                except ValueError:
+                    raise ValueError(f"{path}: line {lineno} is not numeric: {line.strip()[:60]!r}") from None
+            elif faces and line.startswith("f "):
+                try:
+                    idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                except ValueError:
+                    raise ValueError(f"{path}: line {lineno}: bad face {line.strip()[:60]!r}") from None
+                n = len(verts)
+                idx = [i - 1 if i > 0 else n + i for i in idx]
+                for k in range(1, len(idx) - 1):
+                    tris.append((idx[0], idx[k], idx[k + 1]))
+    v = np.array(verts, dtype=np.float64).reshape(-1, 3)
+    t = np.array(tris, dtype=np.int64).reshape(-1, 3)
+    if len(t) and (t.min() < 0 or t.max() >= len(v)):
+        raise ValueError(f"{path}: a face refers to a vertex that does not exist")
+    return v, t
+
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _read_ply(path: Path) -> np.ndarray:
+    with open(path, "rb") as fh:
+        if fh.readline().strip() != b"ply":
+            raise ValueError(f"{path}: not a PLY file (no 'ply' magic line)")
+        fmt, elements = None, []  # elements: [name, count, [(prop, type or ('list', ...))]]
+        while True:
+            raw = fh.readline()
+            if not raw:
+                raise ValueError(f"{path}: PLY header has no 'end_header'")
+            words = raw.decode("ascii", errors="replace").split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "end_header":
+                break
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                elements.append([words[1], int(words[2]), []])
+            elif words[0] == "property":
+                if not elements:
+                    raise ValueError(f"{path}: PLY property before any element")
+                if words[1] == "list":
+                    elements[-1][2].append((words[4], "list"))
+                else:
+                    if words[1] not in _PLY_TYPES:
+                        raise ValueError(f"{path}: unknown PLY property type {words[1]!r}")
+                    elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
+        if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+            raise ValueError(f"{path}: unknown PLY format {fmt!r}")
+        vertex = next((e for e in elements if e[0] == "vertex"), None)
+        if vertex is None:
+            raise ValueError(f"{path}: PLY file has no vertex element")
+        names = [p for p, _ in vertex[2]]
+        if not all(c in names for c in "xyz"):
+            raise ValueError(f"{path}: PLY vertices lack x, y or z (properties: {', '.join(names)})")
+        before = elements[: elements.index(vertex)]
+        if fmt == "ascii":
+            skip = sum(e[1] for e in before)
+            for _ in range(skip):
+                fh.readline()
+            if any(t == "list" for _, t in vertex[2]):
+                raise ValueError(f"{path}: list properties on PLY vertices are not supported")
+            lines = [fh.readline() for _ in range(vertex[1])]
+            data = np.array([ln.split() for ln in lines if ln.strip()], dtype=np.float64)
+            if data.shape != (vertex[1], len(names)):
+                raise ValueError(f"{path}: PLY vertex data is truncated or malformed")
+            return data[:, [names.index(c) for c in "xyz"]]
+        endian = "<" if fmt == "binary_little_endian" else ">"
+        for e in before:
+            if any(t == "list" for _, t in e[2]):
+                raise ValueError(f"{path}: PLY element {e[0]!r} with lists before the vertices is not supported")
+            fh.seek(e[1] * np.dtype([(p, endian + t) for p, t in e[2]]).itemsize, os.SEEK_CUR)
+        if any(t == "list" for _, t in vertex[2]):
+            raise ValueError(f"{path}: list properties on PLY vertices are not supported")
+        dtype = np.dtype([(p, endian + t) for p, t in vertex[2]])
+        buf = fh.read(dtype.itemsize * vertex[1])
+        if len(buf) < dtype.itemsize * vertex[1]:
+            raise ValueError(f"{path}: PLY vertex data is truncated")
+        rec = np.frombuffer(buf, dtype=dtype)
+        return np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
+
+
+def write_points(path, points, binary: bool = True) -> Path:
+    """Write points (N, 3) as .ply (binary by default), .xyz/.txt, .npy, .npz or .obj, atomically.
+
+    float32 input is written as float32, anything else as float64, so nothing is rounded.
+    """
+    path = Path(path)
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must be an (N, 3) array, got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points contain NaN or inf")
+    pts = pts.astype(np.float32 if pts.dtype == np.float32 else np.float64)
+    suffix = path.suffix.lower()
+    if suffix == ".ply":
+        kind = "float" if pts.dtype == np.float32 else "double"
+        fmt = "binary_little_endian" if binary else "ascii"
+        header = (f"ply\nformat {fmt} 1.0\ncomment written by nervecore\nelement vertex {len(pts)}\n"
+                  f"property {kind} x\nproperty {kind} y\nproperty {kind} z\nend_header\n")
+        with atomic_write(path, "wb") as fh:
+            fh.write(header.encode("ascii"))
+            if binary:
+                fh.write(pts.astype(pts.dtype.newbyteorder("<")).tobytes())
+            else:
+                np.savetxt(fh, pts, fmt="%.9g" if pts.dtype == np.float32 else "%.17g")
+    elif suffix in (".xyz", ".txt"):
+        with atomic_write(path, "wb") as fh:
+            np.savetxt(fh, pts, fmt="%.9g" if pts.dtype == np.float32 else "%.17g")
+    elif suffix == ".obj":
+        with atomic_write(path, "wb") as fh:
+            np.savetxt(fh, pts, fmt="v %.17g %.17g %.17g")
+    elif suffix == ".npy":
+        with atomic_write(path, "wb") as fh:
+            np.save(fh, pts)
+    elif suffix == ".npz":
+        with atomic_write(path, "wb") as fh:
+            np.savez_compressed(fh, points=pts)
+    else:
+        raise ValueError(f"{path}: unknown point-cloud format {suffix!r}; expected one of {POINT_FORMATS}")
+    return path
+
+
+# ----------------------------------------------------------------------------- samples
+
+
+def save_sample(path, shape: Shape) -> Path:
+    """Write a :class:`Shape` as one compressed .npz (atomically).
+
+    Keys: ``points`` (N,3) f4, ``normals`` (N,3) f4 (optional), ``curve_points`` (M,3) f4,
+    ``curve_offsets`` (C+1,) i8, ``curve_type`` (C,) i1 (dev-set codes, 5 = ellipse),
+    ``center`` (3,), ``scale`` (), ``rotation`` (3,3) (optional), ``name``, ``meta`` (JSON),
+    ``format_version``.
+    """
+    path = Path(path)
+    lengths = [len(c) for c in shape.curves]
+    arrays = {
+        "format_version": np.int64(SAMPLE_VERSION),
+        "points": shape.points.astype(np.float32),
+        "curve_points": shape.curve_points().astype(np.float32),
+        "curve_offsets": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        "curve_type": np.array([kind_code(k) for k in shape.kinds], dtype=np.int8),
+        "center": shape.transform.center.astype(np.float64),
+        "scale": np.float64(shape.transform.scale),
+        "name": np.array(shape.name),
+        "meta": np.array(json.dumps(shape.meta, sort_keys=True, default=_json_default)),
+    }
+    if shape.normals is not None:
+        arrays["normals"] = shape.normals.astype(np.float32)
+    if shape.rotation is not None:
+        arrays["rotation"] = shape.rotation.astype(np.float64)
+    with atomic_write(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    return path
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def load_sample(path) -> Shape:
+    """A :class:`Shape` from the project's .npz sample, a dev-set .npz (``points``, ``curves``
+    (C, k, 3), ``curve_type``), or any .npz with just ``points`` (no curves)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        data = np.load(path, allow_pickle=False)
+        files = set(data.files)
+    except Exception as exc:
+        raise ValueError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+    with data:
+        if "points" not in files:
+            raise ValueError(f"{path}: no 'points' array (keys: {', '.join(sorted(files)) or 'none'})")
+        try:
+            points = _check_points(data["points"], path, 1)
+            name = str(data["name"]) if "name" in files else path.stem
+            if "curve_offsets" in files:
+                flat = np.asarray(data["curve_points"], dtype=np.float64)
+                off = np.asarray(data["curve_offsets"], dtype=np.int64)
+                if off.ndim != 1 or off[0] != 0 or off[-1] != len(flat) or np.any(np.diff(off) < 0):
+                    raise ValueError(f"{path}: curve_offsets do not match curve_points")
+                curves = [flat[a:b] for a, b in zip(off[:-1], off[1:])]
+                kinds = [kind_from_code(c) for c in data["curve_type"]]
+                transform = Normalization(center=data["center"], scale=float(data["scale"]))
+                rotation = data["rotation"] if "rotation" in files else None
+                meta = json.loads(str(data["meta"])) if "meta" in files else {}
+            elif "curves" in files:  # the dev set
+                arr = np.asarray(data["curves"], dtype=np.float64)
+                if arr.ndim != 3 or arr.shape[2] != 3:
+                    raise ValueError(f"{path}: 'curves' must be (C, k, 3), got shape {arr.shape}")
+                curves = list(arr)
+                codes = data["curve_type"] if "curve_type" in files else np.full(len(arr), 1)
+                kinds = [kind_from_code(c) for c in codes]
+                transform, rotation, meta = Normalization(), None, {"source": "npz"}
+            else:
+                curves, kinds, transform, rotation, meta = [], [], Normalization(), None, {"source": "npz"}
+            normals = data["normals"] if "normals" in files else None
+            return Shape(points=points.astype(np.float32), curves=curves, kinds=kinds, normals=normals,
+                         transform=transform, rotation=rotation, name=name, meta=meta)
+        except (KeyError, TypeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{path}: malformed sample ({type(exc).__name__}: {exc})") from exc
+        except ValueError as exc:
+            msg = str(exc)
+            raise ValueError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from exc
+
+
+# ----------------------------------------------------------------------------- STEP and ABC
+
+
+def from_step(path, n_points: int = 32768, seed: int = 0, options: Optional[BRepOptions] = None) -> Shape:
+    """A :class:`Shape` from a STEP file: sharp B-Rep edges as curves, surface samples as points."""
+    require_ocp()
+    from OCP.IFSelect import IFSelect_RetDone
+    from OCP.STEPControl import STEPControl_Reader
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    opts = options or BRepOptions()
+    if opts.n_points != n_points:
+        opts = BRepOptions(**{**opts.__dict__, "n_points": int(n_points)})
+    reader = STEPControl_Reader()
+    with _quiet_stdout():
+        status = reader.ReadFile(str(path))
+        if status != IFSelect_RetDone:
+            raise ValueError(f"{path}: not a readable STEP file")
+        reader.TransferRoots()
+        solid = reader.OneShape()
+    if solid is None or solid.IsNull():
+        raise ValueError(f"{path}: the STEP file holds no shape")
+    try:
+        return shape_from_brep(solid, seed=seed, options=opts, name=path.stem,
+                               meta={"source": "step", "file": path.name})
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+class _quiet_stdout:
+    """Silence OpenCascade's C-level chatter on stdout (the STEP reader prints statistics)."""
+
+    def __enter__(self):
+        try:
+            sys.stdout.flush()
+            self._fd = os.dup(1)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)
+            os.close(devnull)
+        except (OSError, ValueError):
+            self._fd = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._fd is not None:
+            os.dup2(self._fd, 1)
+            os.close(self._fd)
+        return False
+
+
+_ABC_KINDS = {"line": "line", "circle": "circle", "ellipse": "ellipse"}
+
+
+def from_abc(obj_path, features_path, n_points: int = 32768, seed: int = 0, points: str = "surface",
+             spacing: float = 0.005, extent: float = 0.95) -> Shape:
+    """A :class:`Shape` from the ABC dataset's ``*_trimesh_*.obj`` mesh and ``*_features_*.yml``.
+
+    Every curve marked ``sharp`` becomes a ground-truth polyline through its ``vert_indices``
+    (ordered by ``vert_parameters`` when given; closed when its ends are adjacent), resampled
+    at most ``spacing`` apart. ``points="surface"``: ``n_points`` area-weighted samples of the
+    mesh; ``points="vertices"``: the mesh vertices themselves, as the paper used.
+    """
+    obj_path, features_path = Path(obj_path), Path(features_path)
+    if points not in ("surface", "vertices"):
+        raise ValueError(f"points must be 'surface' or 'vertices', got {points!r}")
+    vertices, triangles = read_obj_mesh(obj_path)
+    if len(vertices) < 3 or len(triangles) == 0:
+        raise ValueError(f"{obj_path}: the mesh has no triangles")
+    if not np.all(np.isfinite(vertices)):
+        raise ValueError(f"{obj_path}: mesh vertices contain NaN or inf")
+    feats = _read_yaml(features_path)
+    entries = feats.get("curves") if isinstance(feats, dict) else None
+    if entries is None:
+        raise ValueError(f"{features_path}: no 'curves' list")
+    curves, kinds = [], []
+    for i, c in enumerate(entries):
+        if not isinstance(c, dict) or not c.get("sharp", False):
+            continue
+        idx = np.asarray(c.get("vert_indices", []), dtype=np.int64).reshape(-1)
+        if len(idx) < 2:
+            continue
+        if idx.min() < 0 or idx.max() >= len(vertices):
+            raise ValueError(f"{features_path}: curve {i} refers to vertex {int(idx.max())}, "
+                             f"the mesh has {len(vertices)}")
+        params = c.get("vert_parameters")
+        if params is not None and len(params) == len(idx):
+            idx = idx[np.argsort(np.asarray(params, dtype=np.float64), kind="stable")]
+        poly = vertices[idx]
+        steps = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+        if not steps.sum() > 0:
+            continue
+        already = idx[0] == idx[-1]
+        closed = already or np.linalg.norm(poly[-1] - poly[0]) <= 2.0 * max(float(np.median(steps)), 1e-12)
+        kind = _ABC_KINDS.get(str(c.get("type", "")).lower(), "bspline")
+        if closed and not already and len(poly) > 2:
+            poly = np.vstack([poly, poly[:1]])
+        if kind == "circle" and not closed:
+            kind = "arc"
+        curves.append(poly)
+        kinds.append(kind)
+    rng = np.random.default_rng(seed)
+    if points == "surface":
+        pts, nrm = sample_surface(vertices, triangles, n_points, rng)
+    else:
+        used = np.unique(triangles)
+        pts, nrm = vertices[used], None
+    norm = normalize_together(pts, curves, extent, extra=vertices)
+    from ..metrics import resample
+
+    curves = [resample(norm.to_grid(c), 0.999 * spacing) for c in curves]
+    keep = [i for i, c in enumerate(curves) if len(c) >= 2]
+    return Shape(
+        points=norm.to_grid(pts).astype(np.float32),
+        curves=[curves[i] for i in keep],
+        kinds=[kinds[i] for i in keep],
+        normals=None if nrm is None else nrm.astype(np.float32),
+        transform=norm,
+        name=obj_path.stem.replace("_trimesh", ""),
+        meta={"source": "abc", "obj": obj_path.name, "features": features_path.name, "points": points},
+    )
+
+
+def _read_yaml(path: Path):
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    try:
+        import yaml
+    except ImportError as exc:
+        raise ImportError("reading ABC feature files needs PyYAML: pip install 'nervecore[cad]'") from exc
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            return yaml.load(fh, Loader=loader)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not a readable YAML file ({exc})") from exc
