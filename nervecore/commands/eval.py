@@ -1,0 +1,84 @@
+"""``nervecore eval``: the paper's tables for a folder of shapes.
+
+Prints R_o, P_o, C_e, D_p (grid metrics under the paper's masks), PWL and parametric CD/HD
+(the protocol of the ABC dev set's README), failures and seconds per shape. ``--noise`` and
+``--points`` run the paper's stress tests; ``--gt`` replaces the network by ground-truth grids
+to measure the post-processing alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+EXAMPLES = """examples:
+  nervecore eval ../shared/data/abc-dev
+  nervecore eval DATA --noise 0.25            (sigma = l/4)
+  nervecore eval DATA --points 4096
+  nervecore eval DATA --gt --resolution 64    (post-processing on GT grids, no network)
+"""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "eval",
+        help="score the pipeline on a folder of shapes (.npz with points and curves)",
+        description=__doc__,
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("data", type=Path, help="folder of .npz shapes (dev-set layout or `nervecore dataset build` output)")
+    p.add_argument("--backend", default="torch", help="network backend: torch or jax (default: torch)")
+    p.add_argument("--weights", type=Path, help="weight file (default: the packaged model)")
+    p.add_argument("--gt", action="store_true", help="use ground-truth grids instead of the network")
+    p.add_argument("--resolution", type=int, default=32, help="grid resolution for --gt (default: 32)")
+    p.add_argument("--noise", type=float, default=0.0, help="Gaussian noise sigma in cube edges l (paper: 0.25, 0.5)")
+    p.add_argument("--points", type=int, help="resample every cloud to this many points (paper: 16384 8192 4096)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the stress tests (default: 0)")
+    p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from nervecore.cli import UsageError
+    from nervecore.evaluation import (evaluate, format_table, gt_predictor, load_shapes, network_predictor,
+                                      scores_to_json, summarise)
+    from nervecore.io import atomic_write
+
+    if args.noise < 0:
+        raise UsageError(f"--noise must be >= 0, got {args.noise}")
+    if args.points is not None and args.points < 64:
+        raise UsageError(f"--points must be at least 64, got {args.points}")
+    if not args.data.is_dir():
+        raise FileNotFoundError(f"{args.data}: no such folder")
+    shapes = load_shapes(args.data)
+    if args.gt:
+        resolution, predict, label = args.resolution, gt_predictor(args.resolution), f"GT grid {args.resolution}^3"
+    else:
+        import nervecore
+
+        model = nervecore.load_model(args.backend, args.weights)
+        resolution, predict, label = model.resolution, network_predictor(model), f"{args.backend} {model.resolution}^3"
+    if args.noise:
+        label += f" n{args.noise:g}l"
+    if args.points:
+        label += f" {args.points}p"
+
+    done = []
+
+    def progress(score):
+        done.append(score)
+        status = f"FAILED ({score.error})" if score.failed else f"PWL HD {score.pwl_hd:.4f}, {score.curves} curves"
+        print(f"  [{len(done)}/{len(shapes)}] {score.name}: {status}", flush=True)
+
+    scores = evaluate(shapes, predict, noise=args.noise, n_points=args.points, resolution=resolution,
+                      seed=args.seed, progress=progress)
+    summary = summarise(scores)
+    print(format_table(summary, label))
+    if summary["failures"]:
+        print("failures: " + ", ".join(summary["failures"]))
+    if args.json:
+        with atomic_write(args.json) as fh:
+            json.dump({"summary": summary, "shapes": scores_to_json(scores)}, fh, indent=1)
+    return 0

@@ -1,0 +1,170 @@
+"""The paper's evaluation on a set of shapes: grid metrics, PWL and parametric CD/HD.
+
+Protocol (the dev set's README, as PI3DETR and the paper): run the pipeline on the points as
+given, outputs in that frame; resample every curve (ground truth, each PWL edge, each fitted
+curve) every 0.01 along its arc length keeping its last point; CD / HD per shape; mean over
+shapes; a shape with no output is a failure, listed and left out of the means.
+Stress tests: Gaussian noise with sigma in cube edges of the network's grid, and
+resampling to fewer points (seeded).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, List, Optional
+
+import numpy as np
+
+from .encode import encode
+from .grid import NerveGrid
+from .metrics import curve_distances, grid_metrics, resample, resample_curves
+from .pipeline import Result, from_grid
+from .transform import normalization_for
+
+__all__ = ["ShapeScore", "evaluate_shape", "evaluate", "summarise", "format_table", "perturb",
+           "network_predictor", "gt_predictor", "load_shapes"]
+
+SPACING = 0.01  # the protocol's resampling step
+
+
+@dataclass
+class ShapeScore:
+    name: str
+    failed: bool = False
+    error: str = ""
+    R_o: float = float("nan")
+    P_o: float = float("nan")
+    C_e: float = float("nan")
+    D_p: float = float("nan")
+    pwl_cd: float = float("nan")
+    pwl_hd: float = float("nan")
+    param_cd: float = float("nan")
+    param_hd: float = float("nan")
+    curves: int = 0
+    seconds: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+
+def curve_points(curves, spacing: float = SPACING) -> np.ndarray:
+    """Protocol samples of fitted curves: dense evaluation, then arc-length resampling."""
+    parts = [resample(c.sample_spacing(spacing / 10.0), spacing) for c in curves]
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
+def perturb(points: np.ndarray, resolution: int, noise: float = 0.0, n_points: Optional[int] = None,
+            seed: int = 0) -> np.ndarray:
+    """The stress tests: keep ``n_points`` (without replacement), then add Gaussian noise of
+    ``noise`` cube edges of the network's grid (l = 2 / r in the normalised frame)."""
+    rng = np.random.default_rng(seed)
+    pts = np.asarray(points, dtype=np.float64)
+    if n_points is not None and n_points < len(pts):
+        pts = pts[np.sort(rng.choice(len(pts), n_points, replace=False))]
+    if noise:
+        scale = normalization_for(pts).scale
+        pts = pts + rng.normal(0.0, noise * (2.0 / resolution) / scale, pts.shape)
+    return pts
+
+
+Predictor = Callable[[np.ndarray, List[np.ndarray]], NerveGrid]
+
+
+def network_predictor(model) -> Predictor:
+    """``predict(points, curves)`` of a trained model (the curves are not looked at)."""
+    return lambda points, curves: model.predict(points)
+
+
+def gt_predictor(resolution: int) -> Predictor:
+    """An oracle that returns the ground-truth grid in the frame the network would use:
+    it measures the post-processing alone, with no network."""
+
+    def predict(points, curves):
+        norm = normalization_for(points)
+        grid = encode([norm.to_grid(c) for c in curves], resolution)
+        return dataclasses.replace(grid, transform=norm)
+
+    return predict
+
+
+def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], predict: Predictor,
+                   refine_options: Optional[dict] = None, curve_options: Optional[dict] = None) -> ShapeScore:
+    """Score one shape; ``predict(points, curves) -> NerveGrid`` is the network or the GT oracle."""
+    score = ShapeScore(name)
+    t0 = time.perf_counter()
+    try:
+        grid = predict(points, curves)
+        result: Result = from_grid(grid, refine_options, curve_options)
+    except Exception as exc:  # one bad shape must not end an evaluation: it is a listed failure
+        score.failed, score.error = True, f"{type(exc).__name__}: {exc}"
+        return score
+    score.seconds = time.perf_counter() - t0
+    score.timings = dict(result.timings)
+    gt_pts = resample_curves(curves, SPACING)
+    # Grid metrics against the GT grid in the prediction's frame.
+    norm = grid.transform
+    try:
+        gt_grid = encode([norm.to_grid(c) for c in curves], grid.resolution)
+        m = grid_metrics(grid, gt_grid, points=np.clip(norm.to_grid(points), -1, 1))
+        score.R_o, score.P_o, score.C_e, score.D_p = m.recall, m.precision, m.orientation_correct, m.point_distance
+    except ValueError:
+        pass  # GT curves outside the prediction's grid: grid metrics undefined for this shape
+    if result.pwl.num_vertices == 0:
+        score.failed, score.error = True, "no output"
+        return score
+    score.pwl_cd, score.pwl_hd = curve_distances(result.pwl.sample(SPACING), gt_pts)
+    score.curves = len(result.curves)
+    if result.curves:
+        score.param_cd, score.param_hd = curve_distances(curve_points(result.curves), gt_pts)
+    return score
+
+
+def evaluate(shapes: Iterable, predict: Predictor, noise: float = 0.0,
+             n_points: Optional[int] = None, resolution: int = 32, seed: int = 0, progress=None,
+             **options) -> List[ShapeScore]:
+    """Score every shape (objects with ``name``, ``points``, ``curves``)."""
+    scores = []
+    for i, s in enumerate(shapes):
+        pts = perturb(s.points, resolution, noise, n_points, seed + i)
+        scores.append(evaluate_shape(getattr(s, "name", str(i)), pts, s.curves, predict, **options))
+        if progress is not None:
+            progress(scores[-1])
+    return scores
+
+
+_COLUMNS = ("R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_hd", "param_cd", "param_hd", "seconds")
+
+
+def summarise(scores: List[ShapeScore]) -> dict:
+    """Means over the shapes that produced output (NaN-aware), plus the failures."""
+    ok = [s for s in scores if not s.failed]
+    out = {"shapes": len(scores), "failures": [s.name for s in scores if s.failed]}
+    for col in _COLUMNS:
+        vals = np.array([getattr(s, col) for s in ok], dtype=np.float64)
+        out[col] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+    return out
+
+
+def format_table(summary: dict, label: str = "") -> str:
+    head = f"| {'':<14} | shapes | fail | R_o   | P_o   | C_e   | D_p     | PWL CD  | PWL HD | param CD | param HD | s/shape |"
+    sep = "|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|"
+    s = summary
+    row = (f"| {label:<14} | {s['shapes']:>6} | {len(s['failures']):>4} | {s['R_o']:.3f} | {s['P_o']:.3f} | "
+           f"{s['C_e']:.3f} | {s['D_p']:.5f} | {s['pwl_cd']:.5f} | {s['pwl_hd']:.4f} | {s['param_cd']:>8.5f} | "
+           f"{s['param_hd']:>8.4f} | {s['seconds']:>7.3f} |")
+    return "\n".join([head, sep, row])
+
+
+def scores_to_json(scores: List[ShapeScore]) -> list:
+    return [asdict(s) for s in scores]
+
+
+def load_shapes(data_dir: Path):
+    """Every .npz sample in ``data_dir`` (the dev set's layout or the project's own)."""
+    from .data import load_sample
+
+    files = sorted(Path(data_dir).glob("*.npz"))
+    if not files:
+        raise FileNotFoundError(f"{data_dir}: no .npz shapes")
+    return [load_sample(f) for f in files]
