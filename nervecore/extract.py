@@ -1,45 +1,129 @@
 """PWL graph -> parametric curves (paper Sec. 3.3 "graph search", supplement A.2 "fitting").
 
 Endpoints are the vertices of degree != 2; curves are the paths between endpoints and the
-closed loops of degree-2 vertices (:meth:`nervecore.pwl.PWL.paths`). Each path is then split
-where the CAD primitive changes - at sharp corners and where a line/arc fit breaks - and every
-piece fitted (:func:`nervecore.fitting.fit_path`), so each output curve is one primitive and
-curves meeting at a vertex share it exactly.
+closed loops of degree-2 vertices (:meth:`nervecore.pwl.PWL.paths`). Each path is split where
+the CAD primitive changes - at sharp corners and where a line/arc fit breaks - and every piece
+fitted (:func:`nervecore.fitting.path_pieces`). Then, at each junction, two pieces that
+continue each other smoothly and together still fit one line or arc (a line running through
+a T-junction, a circle through the vertices where other edges meet it) are merged, so each
+output curve is one primitive. Curves ending at the same vertex share it exactly.
 """
 
 from __future__ import annotations
 
-from typing import List
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, fit_path
+from .fitting import FIT_DEFAULTS, Piece, _ok, _prim, path_pieces, piece_curve
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
+
+
+def _direction(pts: np.ndarray, window: float) -> np.ndarray:
+    """Unit direction from pts[0] into the piece, over a chord about ``window`` long."""
+    d = pts - pts[0]
+    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+    k = int(np.argmax(dist >= window)) if np.any(dist >= window) else len(pts) - 1
+    n = dist[k]
+    return d[k] / n if n > 0 else np.zeros(3)
+
+
+def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: float) -> List[Piece]:
+    """Merge pairs of line/arc pieces meeting at a junction when they continue each other.
+
+    ``ends[i] = [va, vb]``: the graph vertex at each end of piece i, or -1 (a split point
+    inside a path, never merged across). Every merge replaces two pieces by one, so there are
+    fewer merges than pieces and the loop terminates.
+    """
+    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
+    window = o["corner_window"] * l
+    cos_lim = np.cos(np.radians(o["corner_angle"]))
+    alive = [True] * len(pieces)
+    at: Dict[int, List[Tuple[int, int]]] = {}
+    for i, (va, vb) in enumerate(ends):
+        if va >= 0:
+            at.setdefault(va, []).append((i, 0))
+        if vb >= 0:
+            at.setdefault(vb, []).append((i, 1))
+
+    def oriented(i: int, side: int, to_junction: bool) -> np.ndarray:
+        pts = pieces[i][1]
+        at_start = side == 0
+        # side 0: the piece starts at the junction. Orient it to end there (to_junction) or
+        # to start there.
+        return pts[::-1] if at_start == to_junction else pts
+
+    for j in list(at.keys()):
+        while True:  # each pass merges two pieces or stops
+            cand = [(i, s) for i, s in at[j] if alive[i] and pieces[i][0][0] in ("line", "arc")]
+            best: Optional[Tuple[float, int, int, int, int]] = None
+            dirs = {(i, s): _direction(oriented(i, s, False), window) for i, s in cand}
+            for x in range(len(cand)):
+                for y in range(x + 1, len(cand)):
+                    (i, si), (k, sk) = cand[x], cand[y]
+                    if i == k:
+                        continue
+                    c = -float(dirs[cand[x]] @ dirs[cand[y]])  # cos of the turn through j
+                    if c >= cos_lim and (best is None or c > best[0]):
+                        best = (c, i, si, k, sk)
+            if best is None:
+                break
+            _, i, si, k, sk = best
+            union = np.concatenate([oriented(i, si, True), oriented(k, sk, False)[1:]])
+            f = _prim(union, tol, mx)
+            if f is None:
+                # Not one primitive: stop considering this pair (mark by removing the ends).
+                at[j] = [e for e in at[j] if e not in ((i, si), (k, sk))]
+                continue
+            va = ends[i][1 - si]
+            vb = ends[k][1 - sk]
+            alive[i] = alive[k] = False
+            pieces.append((f, union))
+            ends.append([va, vb])
+            alive.append(True)
+            new = len(pieces) - 1
+            at[j] = [e for e in at[j] if e[0] not in (i, k)]
+            for v, side in ((va, 0), (vb, 1)):
+                if v >= 0:
+                    lst = at.setdefault(v, [])
+                    lst[:] = [e for e in lst if e[0] not in (i, k)]
+                    lst.append((new, side))
+    return [p for p, a in zip(pieces, alive) if a]
 
 
 def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     """Parametric curves of a (refined) PWL graph, in the graph's frame.
 
     ``options`` override :data:`nervecore.fitting.FIT_DEFAULTS` (tolerances in units of the
-    cube edge ``l = 2 / resolution``). Isolated vertices give no curve. Never raises on a
-    valid :class:`PWL`.
+    cube edge ``l = 2 / resolution``), plus ``merge_junctions`` (default True). Isolated
+    vertices give no curve. Never raises on a valid :class:`PWL`.
     """
     if not isinstance(pwl, PWL):
         raise TypeError(f"extract_curves expects a PWL, got {type(pwl).__name__}")
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
+    merge = bool(options.pop("merge_junctions", True))
     unknown = set(options) - set(FIT_DEFAULTS)
     if unknown:
         raise ValueError(f"unknown extract option(s): {sorted(unknown)}; known: {sorted(FIT_DEFAULTS)}")
+    o = {**FIT_DEFAULTS, **options}
+    r = int(resolution)
     deg = pwl.degrees()
-    out: List[Curve] = []
+    pieces: List[Piece] = []
+    ends: List[List[int]] = []
     for path in pwl.paths():
         closed = len(path) > 2 and path[0] == path[-1] and deg[path[0]] == 2
-        pts = pwl.vertices[path]
-        if len(path) > 1 and path[0] == path[-1] and not closed and len(path) <= 3:
+        if len(path) <= 3 and path[0] == path[-1] and not closed:
             continue  # a self-loop or a doubled edge back to its junction: no curve
-        out.extend(fit_path(pts, closed, int(resolution), **options))
-    return out
+        got = path_pieces(pwl.vertices[path], closed, r, **o)
+        for n, p in enumerate(got):
+            va = int(path[0]) if n == 0 and not closed and deg[path[0]] > 2 else -1
+            vb = int(path[-1]) if n == len(got) - 1 and not closed and deg[path[-1]] > 2 else -1
+            pieces.append(p)
+            ends.append([va, vb])
+    if merge and o["split"]:
+        pieces = _merge_at_junctions(pieces, ends, o, 2.0 / r)
+    return [piece_curve(p) for p in pieces]

@@ -69,27 +69,151 @@ def _unit(x: np.ndarray) -> np.ndarray:
 def _perp_basis(d: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Two unit vectors orthogonal to unit ``d`` and to each other."""
     helper = np.eye(3)[int(np.argmin(np.abs(d)))]
-    e2 = _unit(np.cross(d, helper))
-    return e2, np.cross(d, e2)
+    e2 = _unit(_cross(d, helper))
+    return e2, _cross(d, e2)
 
 
-def _circle_residuals(pts, center, normal, radius) -> np.ndarray:
-    q = pts - center
-    h = q @ normal
-    rho = np.linalg.norm(q - h[:, None] * normal, axis=1)
-    return np.sqrt(h * h + (rho - radius) ** 2)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-# ---------------------------------------------------------------------- primitives
-def fit_line(pts: np.ndarray) -> Tuple[Curve, np.ndarray]:
-    """The chord pts[0] -> pts[-1] and every vertex's distance to it (as a segment)."""
+def _angles(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """Unwrapped polar angles of (dx, dy) relative to the first one."""
+    ang = np.arctan2(dy, dx)
+    d = np.diff(ang)
+    d = (d + np.pi) % (2.0 * np.pi) - np.pi
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+# A fit is (kind, params, residuals); params as Curve wants them. Curves are built only for
+# accepted pieces, because building one validates its parameters (slow in the inner loops).
+_Fit = Tuple[str, dict, np.ndarray]
+
+
+def _line_fit(pts: np.ndarray) -> _Fit:
     a, b = pts[0], pts[-1]
     d = b - a
     L2 = float(d @ d)
-    if L2 == 0.0:
-        return Curve.line(a, b), np.linalg.norm(pts - a, axis=1)
-    s = np.clip((pts - a) @ d / L2, 0.0, 1.0)
-    return Curve.line(a, b), np.linalg.norm(pts - (a + s[:, None] * d), axis=1)
+    P = pts - a
+    s = np.clip(P @ d / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(pts))
+    r = P - s[:, None] * d
+    return "line", {"start": a, "end": b}, np.sqrt(np.einsum("ij,ij->i", r, r))
+
+
+def _arc_fit(pts: np.ndarray) -> Optional[_Fit]:
+    """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc."""
+    if len(pts) < 3:
+        return None
+    a = pts[0]
+    P = pts - a
+    chord = P[-1]
+    L = float(np.sqrt(chord @ chord))
+    size = float(np.abs(P).max())
+    if not size > 0:
+        return None
+    if L > 1e-9 * size:
+        e1 = chord / L
+        u2, u3 = _perp_basis(e1)
+        y2, y3 = P @ u2, P @ u3
+        # Plane through the chord best fitting the vertices: the dominant direction of the
+        # vertices' offsets across the chord (2x2 eigenproblem in closed form).
+        phi = 0.5 * np.arctan2(2.0 * float(y2 @ y3), float(y2 @ y2 - y3 @ y3))
+        m = np.cos(phi) * u2 + np.sin(phi) * u3
+        normal = _cross(e1, m)
+        x, y, h = P @ e1, P @ m, P @ normal
+        syy = float(y @ y)
+        if not syy > 1e-18 * size * size * len(pts):
+            return None
+        # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
+        k = float(y @ (x * x - L * x + y * y)) / (2.0 * syy)
+        cx, cy = 0.5 * L, k
+    else:
+        c0 = P.mean(axis=0)
+        w, vec = np.linalg.eigh((P - c0).T @ (P - c0))
+        e1, m = vec[:, 2], vec[:, 1]
+        normal = _cross(e1, m)
+        x, y, h = P @ e1, P @ m, P @ normal
+        # Circle through the origin: x^2 + y^2 + D x + E y = 0, least squares in (D, E).
+        A = np.stack([x, y], axis=1)
+        try:
+            sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
+        except np.linalg.LinAlgError:
+            return None
+        cx, cy = -0.5 * float(sol[0]), -0.5 * float(sol[1])
+    radius = float(np.hypot(cx, cy))
+    if not (np.isfinite(radius) and radius > 0):
+        return None
+    dx, dy = x - cx, y - cy
+    rho = np.sqrt(dx * dx + dy * dy)
+    res = np.sqrt(h * h + (rho - radius) ** 2)
+    th = _angles(dx, dy)
+    end = float(th[-1])
+    center = a + cx * e1 + cy * m
+    x_axis = (a - center) / radius
+    if L <= 1e-9 * size:
+        if abs(abs(end) - 2 * np.pi) > 0.5 * np.pi:
+            return None  # the loop does not go once around its centre
+        if end < 0:
+            normal = -normal
+        return "circle", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis,
+                          "angles": [0.0, 2 * np.pi]}, res
+    if not (0 < abs(end) < 2 * np.pi - 1e-6):
+        return None
+    span = np.sign(end) * th  # vertices must progress along the arc, not double back past its ends
+    if span.min() < -0.25 * abs(end) or span.max() > 1.25 * abs(end):
+        return None
+    return "arc", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis,
+                   "angles": [0.0, end]}, res
+
+
+def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
+    """Free circle through a closed loop (last point = first); see fit_circle."""
+    q = pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
+    if len(q) < 3:
+        return None
+    c0 = q.mean(axis=0)
+    Q = q - c0
+    w, vec = np.linalg.eigh(Q.T @ Q)
+    e1, e2 = vec[:, 2], vec[:, 1]
+    normal = _cross(e1, e2)
+    x, y, h = Q @ e1, Q @ e2, Q @ normal
+    A = np.stack([x, y, np.ones_like(x)], axis=1)
+    try:
+        sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
+    except np.linalg.LinAlgError:
+        return None
+    cx, cy = -0.5 * float(sol[0]), -0.5 * float(sol[1])
+    r2 = cx * cx + cy * cy - float(sol[2])
+    if not (np.isfinite(r2) and r2 > 0):
+        return None
+    radius = float(np.sqrt(r2))
+    dx, dy = x - cx, y - cy
+    rho = np.sqrt(dx * dx + dy * dy)
+    res = np.sqrt(h * h + (rho - radius) ** 2)
+    th = _angles(dx, dy)
+    if abs(th[-1]) < np.pi:
+        return None  # the loop does not wind around its centre
+    center = c0 + cx * e1 + cy * e2
+    x_axis = q[0] - center
+    x_axis = x_axis - (x_axis @ normal) * normal
+    nx = float(np.linalg.norm(x_axis))
+    if not nx > 0:
+        return None
+    if th[-1] < 0:
+        normal = -normal
+    return "circle", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis / nx,
+                      "angles": [0.0, 2 * np.pi]}, np.concatenate([res, res[:1]]) if len(q) < len(pts) else res
+
+
+def _curve(fit: _Fit) -> Curve:
+    return Curve(fit[0], fit[1])
+
+
+def fit_line(pts: np.ndarray) -> Tuple[Curve, np.ndarray]:
+    """The chord pts[0] -> pts[-1] and every vertex's distance to it (as a segment)."""
+    f = _line_fit(np.asarray(pts, dtype=np.float64))
+    return _curve(f), f[2]
 
 
 def fit_arc(pts: np.ndarray) -> Tuple[Optional[Curve], np.ndarray]:
@@ -98,99 +222,29 @@ def fit_arc(pts: np.ndarray) -> Tuple[Optional[Curve], np.ndarray]:
     The plane contains the chord and best fits the vertices; in it the centre lies on the
     chord's bisector, at the offset k minimising the algebraic residual (closed form). When
     both ends coincide (a loop from a junction back to itself) the plane is the PCA plane and
-    the circle passes through that point. Returns (None, inf) for degenerate input.
+    the result is a circle through that point. Returns (None, inf) for degenerate input.
     """
-    bad = (None, np.full(len(pts), np.inf))
-    if len(pts) < 3:
-        return bad
-    a, b = pts[0], pts[-1]
-    chord = b - a
-    L = float(np.linalg.norm(chord))
-    P = pts - a
-    if L > 1e-12 * max(1.0, float(np.abs(P).max())):
-        e1 = chord / L
-        u2, u3 = _perp_basis(e1)
-        Y = np.stack([P @ u2, P @ u3], axis=1)
-        w, vec = np.linalg.eigh(Y.T @ Y)
-        m = vec[0, 1] * u2 + vec[1, 1] * u3  # in-plane direction across the chord
-        x, y = P @ e1, P @ m
-        syy = float(y @ y)
-        if syy <= 1e-24:
-            return bad
-        k = float(y @ (x * x - L * x + y * y)) / (2.0 * syy)
-        center = a + 0.5 * L * e1 + k * m
-        normal = _unit(np.cross(e1, m))
-    else:
-        c0 = pts.mean(axis=0)
-        _, _, vt = np.linalg.svd(pts - c0, full_matrices=False)
-        e1, m, normal = vt[0], vt[1], vt[2]
-        x, y = P @ e1, P @ m
-        A = np.stack([x, y], axis=1)
-        sol, *_ = np.linalg.lstsq(A, -(x * x + y * y), rcond=None)
-        center = a - 0.5 * sol[0] * e1 - 0.5 * sol[1] * m
-    radius = float(np.linalg.norm(a - center))
-    if not (np.isfinite(radius) and radius > 0):
-        return bad
-    x_axis = (a - center) / radius
-    y_axis = np.cross(normal, x_axis)
-    q = pts - center
-    th = np.unwrap(np.arctan2(q @ y_axis, q @ x_axis))
-    th = th - th[0]
-    if L <= 1e-12 * max(1.0, float(np.abs(P).max())):
-        # A full turn back to the start point: a circle through the junction.
-        if th[-1] < 0:
-            normal = -normal
-        try:
-            c = Curve.circle(center, normal, radius, x_axis, 0.0)
-        except ValueError:
-            return bad
-        return c, _circle_residuals(pts, center, normal, radius)
-    end = float(th[-1])
-    if not (0 < abs(end) < 2 * np.pi - 1e-6):
-        return bad
-    # Vertices must progress along the arc, not double back past its ends.
-    span = np.sign(end) * th
-    if span.min() < -0.25 * abs(end) or span.max() > 1.25 * abs(end):
-        return bad
+    pts = np.asarray(pts, dtype=np.float64)
+    f = _arc_fit(pts)
+    if f is None:
+        return None, np.full(len(pts), np.inf)
     try:
-        c = Curve.arc(center, normal, radius, x_axis, 0.0, end)
+        return _curve(f), f[2]
     except ValueError:
-        return bad
-    return c, _circle_residuals(pts, center, normal, radius)
+        return None, np.full(len(pts), np.inf)
 
 
 def fit_circle(pts: np.ndarray) -> Tuple[Optional[Curve], np.ndarray]:
     """Free 3D circle through a closed loop (last point = first): PCA plane, algebraic
-    (Kasa) 2D fit, mapped back. The circle starts at the loop's first vertex angle."""
-    q = pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
-    bad = (None, np.full(len(pts), np.inf))
-    if len(q) < 3:
-        return bad
-    c0 = q.mean(axis=0)
-    _, _, vt = np.linalg.svd(q - c0, full_matrices=False)
-    if len(vt) < 3:
-        return bad
-    e1, e2, normal = vt[0], vt[1], vt[2]
-    x, y = (q - c0) @ e1, (q - c0) @ e2
-    A = np.stack([x, y, np.ones_like(x)], axis=1)
-    sol, *_ = np.linalg.lstsq(A, -(x * x + y * y), rcond=None)
-    cx, cy = -0.5 * sol[0], -0.5 * sol[1]
-    r2 = cx * cx + cy * cy - sol[2]
-    if not (np.isfinite(r2) and r2 > 0):
-        return bad
-    center = c0 + cx * e1 + cy * e2
-    radius = float(np.sqrt(r2))
-    x_axis = q[0] - center
-    x_axis = _unit(x_axis - (x_axis @ normal) * normal)
-    y_axis = np.cross(normal, x_axis)
-    th = np.unwrap(np.arctan2((q - center) @ y_axis, (q - center) @ x_axis))
-    if th[-1] < th[0]:
-        normal = -normal
+    (Kasa) 2D fit, mapped back; it starts at the loop's first vertex."""
+    pts = np.asarray(pts, dtype=np.float64)
+    f = _circle_fit(pts)
+    if f is None:
+        return None, np.full(len(pts), np.inf)
     try:
-        c = Curve.circle(center, normal, radius, x_axis, 0.0)
+        return _curve(f), f[2]
     except ValueError:
-        return bad
-    return c, _circle_residuals(pts, center, normal, radius)
+        return None, np.full(len(pts), np.inf)
 
 
 def _chord_params(pts: np.ndarray) -> np.ndarray:
@@ -308,25 +362,36 @@ def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: floa
 
 
 # ---------------------------------------------------------------------- path -> curves
-def _fit_prim(pts: np.ndarray, tol: float, mx: float) -> Optional[Curve]:
+# A piece is (fit, support points): the primitive and the path vertices it was fitted to,
+# ordered from its start to its end (kept so that pieces can be merged at junctions).
+Piece = Tuple[_Fit, np.ndarray]
+
+
+def _prim(pts: np.ndarray, tol: float, mx: float) -> Optional[_Fit]:
     """The simplest primitive (line, then arc) within tolerance, or None."""
-    line, d = fit_line(pts)
-    if _ok(d, tol, mx):
-        return line
-    arc, d = fit_arc(pts)
-    if arc is not None and _ok(d, tol, mx):
-        return arc
+    f = _line_fit(pts)
+    if _ok(f[2], tol, mx):
+        return f
+    f = _arc_fit(pts)
+    if f is not None and _ok(f[2], tol, mx):
+        return f
     return None
+
+
+def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
+    c = fit_bspline(pts, closed=closed, degree=degree)
+    return c.kind, dict(c.params, _closed=c.closed), np.zeros(len(pts))
 
 
 def _longest(pts: np.ndarray, s: int, fits, lo: int) -> int:
     """Largest e (<= len - 1) with fits(pts[s:e + 1]), by doubling then bisection; assumes
-    pts[s:lo + 1] fits. Each loop halves or doubles a bounded interval, so it terminates."""
+    pts[s:lo + 1] fits. The doubling stops at the path end and the bisection halves a finite
+    interval, so both loops terminate."""
     n = len(pts)
     if lo >= n - 1:
         return n - 1
     step = 1
-    good, bad = lo, None
+    good, bad = lo, n
     while True:
         e = min(n - 1, lo + step)
         if fits(pts[s : e + 1]):
@@ -351,18 +416,19 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
     None when the chain is freeform (a short piece, or arcs only without any line)."""
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
     n = len(pts)
-    if _fit_prim(pts, tol, mx) is not None:
+    first = _prim(pts, tol, mx)
+    if first is not None:
         return [0, n - 1]
     min_piece = max(2, int(o["min_piece"]))
     if n < 2 * min_piece:
         return None
 
     def line_ok(p):
-        return _ok(fit_line(p)[1], tol, mx)
+        return _ok(_line_fit(p)[2], tol, mx)
 
     def arc_ok(p):
-        c, d = fit_arc(p)
-        return c is not None and _ok(d, tol, mx)
+        f = _arc_fit(p)
+        return f is not None and _ok(f[2], tol, mx)
 
     cuts = [0]
     kinds: List[str] = []
@@ -370,7 +436,12 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
     while s < n - 1:  # s strictly increases every pass: terminates
         e_line = _longest(pts, s, line_ok, s + 1)
         e_arc = _longest(pts, s, arc_ok, s + 2) if s + 2 < n and arc_ok(pts[s : s + 3]) else s
-        e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
+        # An arc of large radius also fits a line and then runs on into the next fillet, so a
+        # line long enough to be one (min_piece vertices) wins unless the arc doubles its reach.
+        if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
+            e, kind = e_line, "line"
+        else:
+            e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
         if e - s + 1 < min_piece and e < n - 1:
             return None
         cuts.append(e)
@@ -381,10 +452,10 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
     while merged and len(kinds) > 1:  # each merge removes a cut: at most len(cuts) passes
         merged = False
         for i in range(len(kinds) - 1):
-            prim = _fit_prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
-            if prim is not None:
+            f = _prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
+            if f is not None:
                 del cuts[i + 1]
-                kinds[i : i + 2] = [prim.kind]
+                kinds[i : i + 2] = [f[0]]
                 merged = True
                 break
     if "line" not in kinds and len(kinds) > 1:
@@ -392,66 +463,82 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
     return cuts
 
 
-def _curves_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Curve]:
+def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Piece]:
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
     out = []
     for a, b in zip(cuts[:-1], cuts[1:]):
         piece = pts[a : b + 1]
-        prim = _fit_prim(piece, tol, mx)
-        out.append(prim if prim is not None else fit_bspline(piece, degree=o["degree"]))
+        f = _prim(piece, tol, mx)
+        out.append((f if f is not None else _spline_fit(piece, False, o["degree"]), piece))
     return out
 
 
-def _segment_chain(pts: np.ndarray, o: dict, l: float) -> List[Curve]:
-    """Curves for a corner-free open chain: one primitive, a line/arc sequence, or a B-spline."""
+def _chain_pieces(pts: np.ndarray, o: dict, l: float) -> List[Piece]:
+    """Pieces of a corner-free open chain: one primitive, a line/arc sequence, or a B-spline."""
     cuts = _segment_cuts(pts, o, l)
     if cuts is None:
-        return [fit_bspline(pts, degree=o["degree"])]
-    return _curves_from_cuts(pts, cuts, o, l)
+        return [(_spline_fit(pts, False, o["degree"]), pts)]
+    return _pieces_from_cuts(pts, cuts, o, l)
+
+
+def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Piece]:
+    """The pieces of one path (see :func:`fit_path`), each with the vertices it fits."""
+    o = {**FIT_DEFAULTS, **options}
+    l = 2.0 / resolution
+    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
+    pts = np.asarray(pts, dtype=np.float64)
+    if len(pts) < 2 or (len(pts) == 2 and np.array_equal(pts[0], pts[1])):
+        return []
+    if len(pts) == 2:
+        return [(_line_fit(pts), pts)]
+    if closed:
+        f = _circle_fit(pts)
+        if f is not None and _ok(f[2], tol, mx):
+            return [(f, pts)]
+    if not o["split"]:
+        f = None if closed else _prim(pts, tol, mx)
+        return [(f if f is not None else _spline_fit(pts, closed, o["degree"]), pts)]
+    corners = corner_indices(pts, closed, o["corner_window"] * l, o["corner_angle"])
+    if closed:
+        q = pts[:-1]
+        if len(corners) == 0:
+            # No corner: segment the loop as a chain from vertex 0, then again from the first
+            # cut found (a real primitive boundary), so the seam does not split a primitive.
+            cuts = _segment_cuts(pts, o, l)
+            if cuts is not None and len(cuts) > 2:
+                r0 = cuts[1] % len(q)
+                rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
+                cuts2 = _segment_cuts(rot, o, l)
+                if cuts2 is not None and len(cuts2) > 2:
+                    return _pieces_from_cuts(rot, cuts2, o, l)
+            return [(_spline_fit(pts, True, o["degree"]), pts)]
+        start = int(corners[0])
+        pts = np.concatenate([q[start:], q[:start], q[start : start + 1]])
+        corners = np.sort((corners - start) % len(q))[1:]
+    bounds = [0, *corners.tolist(), len(pts) - 1]
+    out: List[Piece] = []
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b > a:
+            out.extend(_chain_pieces(pts[a : b + 1], o, l))
+    return out
+
+
+def piece_curve(piece: Piece) -> Curve:
+    """The Curve of a piece."""
+    (kind, params, _), _ = piece
+    if kind == "bspline":
+        p = dict(params)
+        closed = bool(p.pop("_closed", False))
+        return Curve("bspline", p, closed)
+    return Curve(kind, params)
 
 
 def fit_path(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Curve]:
     """Curves for one path of vertex positions (closed loops repeat the first vertex last).
 
     ``closed`` marks a loop of degree-2 vertices (free start point); a path from a junction
-    back to itself is not ``closed`` (its junction must stay an end point).
+    back to itself is not ``closed`` (its junction must stay an end point). The path is split
+    at sharp corners (:func:`corner_indices`) and where a line/arc fit breaks; each piece is
+    a line, an arc (a circle for a whole loop) or, for freeform stretches, a B-spline.
     """
-    o = {**FIT_DEFAULTS, **options}
-    l = 2.0 / resolution
-    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    pts = np.asarray(pts, dtype=np.float64)
-    if len(pts) < 2:
-        return []
-    if len(pts) == 2:
-        return [] if np.array_equal(pts[0], pts[1]) else [Curve.line(pts[0], pts[1])]
-    if closed:
-        circ, d = fit_circle(pts)
-        if circ is not None and _ok(d, tol, mx):
-            return [circ]
-    if not o["split"]:
-        prim = None if closed else _fit_prim(pts, tol, mx)
-        return [prim if prim is not None else fit_bspline(pts, closed=closed, degree=o["degree"])]
-    corners = corner_indices(pts, closed, o["corner_window"] * l, o["corner_angle"])
-    if closed:
-        if len(corners) == 0:
-            # No corner: segment the loop as a chain from vertex 0, then again from the first
-            # cut found (a real primitive boundary), so the seam does not split a primitive.
-            cuts = _segment_cuts(pts, o, l)
-            if cuts is not None and len(cuts) > 2:
-                q = pts[:-1]
-                r0 = cuts[1] % len(q)
-                rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
-                cuts2 = _segment_cuts(rot, o, l)
-                if cuts2 is not None and len(cuts2) > 2:
-                    return _curves_from_cuts(rot, cuts2, o, l)
-            return [fit_bspline(pts, closed=True, degree=o["degree"])]
-        q = pts[:-1]
-        start = int(corners[0])
-        pts = np.concatenate([q[start:], q[:start], q[start : start + 1]])
-        corners = np.sort((corners - start) % len(q))[1:]
-    bounds = [0, *corners.tolist(), len(pts) - 1]
-    out: List[Curve] = []
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        if b > a:
-            out.extend(_segment_chain(pts[a : b + 1], o, l))
-    return out
+    return [piece_curve(p) for p in path_pieces(pts, closed, resolution, **options)]
