@@ -12,16 +12,20 @@ imported only when asked for by name.
 from . import metrics
 from .encode import encode
 from .grid import NerveGrid
+from .model import Model, create_model, load_model
 from .pwl import PWL, to_pwl
 from .transform import Normalization, normalization_for
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Model",
     "NerveGrid",
     "Normalization",
     "PWL",
+    "create_model",
     "encode",
+    "load_model",
     "metrics",
     "normalization_for",
     "to_pwl",

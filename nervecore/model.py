@@ -47,6 +47,7 @@ __all__ = [
     "NetworkInputs",
     "Targets",
     "NetworkOutputs",
+    "PreparedSample",
     "available_backends",
     "create_model",
     "load_model",
@@ -323,6 +324,14 @@ class NetworkOutputs:
     mask_e: np.ndarray
 
 
+@dataclass(frozen=True)
+class PreparedSample:
+    """A training sample whose network inputs and targets are already computed."""
+
+    inputs: NetworkInputs
+    targets: Targets
+
+
 def check_points(points, name: str = "points") -> np.ndarray:
     """A finite, non-empty (N, 3) float64 array, or a ValueError saying what is wrong."""
     try:
@@ -537,7 +546,12 @@ class Model:
         return self._forward(inputs, mask_e)
 
     def prepare(self, sample) -> tuple:
-        """(NetworkInputs, Targets) of an object with ``points`` and ``curves`` (input frame)."""
+        """(NetworkInputs, Targets) of an object with ``points`` and ``curves`` (input frame);
+        a :class:`PreparedSample` passes through (so callers can cache preparation)."""
+        if isinstance(sample, PreparedSample):
+            if sample.inputs.resolution != self.config.resolution:
+                raise ValueError(f"prepared sample has resolution {sample.inputs.resolution}, the model {self.config.resolution}")
+            return sample.inputs, sample.targets
         for attr in ("points", "curves"):
             if not hasattr(sample, attr):
                 raise ValueError(f"training samples need .points and .curves; got a {type(sample).__name__} without .{attr}")

@@ -1,0 +1,267 @@
+"""``nervecore train``: train a NerVE network on a built data set, validating every epoch.
+
+Writes into ``--out RUN``: ``config.json`` (the options), ``checkpoint.npz`` (weights, Adam
+state and counters, every epoch), ``model.npz`` (weights of the latest epoch, for
+``nervecore.load_model(backend, weights="RUN/model.npz")``) and ``log.jsonl`` (one JSON
+line per epoch: mean losses, seconds, and validation metrics on the ABC dev set when it is
+available: R_o, P_o, C_e, D_p and the PWL curves' CD/HD under the dev set's protocol).
+``--resume`` continues a run from its checkpoint up to ``--epochs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+_EPILOG = """examples:
+  nervecore train --data data/synth --backend torch --resolution 32 --width 32 --epochs 20 --out runs/r32
+  nervecore train --data data/synth --epochs 40 --out runs/r32 --resume      # continue to epoch 40
+  nervecore train --data data/synth --width 128 --val none --out runs/paper   # the paper's width"""
+
+# Architecture flags: None means "the default" (or, with --resume, "as in the checkpoint").
+_ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train a NerVE network", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
+    p.add_argument("--data", required=True, help="training data: a directory from 'nervecore dataset build' (or .npz samples)")
+    p.add_argument("--out", required=True, help="run directory (created)")
+    p.add_argument("--backend", default="torch", help="network backend (default torch)")
+    p.add_argument("--epochs", type=int, default=10, help="train until this many epochs are done (default 10)")
+    p.add_argument("--resolution", type=int, default=None, help="grid resolution r (default 32)")
+    p.add_argument("--width", type=int, default=None, help="feature width C (default: the library default; 128 = paper)")
+    p.add_argument("--k", type=int, default=None, help="neighbours per point (default 8)")
+    p.add_argument("--input-features", dest="input_features", choices=("both", "point"), default=None,
+                   help="per-neighbour inputs (default both; point = (neighbour - point) * r only)")
+    p.add_argument("--separate-encoders", dest="separate_encoders", action="store_const", const=True, default=None,
+                   help="one encoder per decoder, as the authors' three networks")
+    p.add_argument("--lr", dest="learning_rate", type=float, default=None, help="Adam learning rate (default 5e-4)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the shuffling (default 0)")
+    p.add_argument("--val", default="auto",
+                   help="validation shapes (.npz with points and curves): a directory, 'auto' = the ABC dev set "
+                        "if present, 'none' = no validation")
+    p.add_argument("--val-limit", type=int, default=None, help="validate on the first N shapes only")
+    p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def _shared_dir() -> Path:
+    env = os.environ.get("NERVECORE_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / ".." / "shared"
+
+
+def dev_set_dir() -> Optional[Path]:
+    """The ABC dev set (validation only), or None when this checkout has no ../shared."""
+    d = (_shared_dir() / "data" / "abc-dev").resolve()
+    return d if d.is_dir() and any(d.glob("*.npz")) else None
+
+
+# ---------------------------------------------------------------------- validation
+def load_validation(directory: Path, limit: Optional[int] = None) -> List[tuple]:
+    """(name, points, curves) of every .npz in ``directory`` (dev-set layout or project samples)."""
+    from nervecore.data import load_sample
+
+    files = sorted(Path(directory).glob("*.npz"))
+    if not files:
+        raise FileNotFoundError(f"no validation shapes (*.npz) in {directory}")
+    out = []
+    for f in files[:limit]:
+        s = load_sample(f)
+        out.append((s.name or f.stem, s.points.astype(np.float64), [np.asarray(c, np.float64) for c in s.curves]))
+    return out
+
+
+def validate(model, shapes: List[tuple], spacing: float = 0.01) -> Dict[str, object]:
+    """Mean grid metrics and PWL CD/HD (input frame, dev-set protocol) over ``shapes``.
+
+    A shape whose prediction has no curve points counts as a failure and is listed, not averaged.
+    """
+    from nervecore import PWL, to_pwl
+    from nervecore.metrics import curve_distances, grid_metrics, resample_curves
+    from nervecore.model import prepare_targets
+
+    rows, failures = [], []
+    for name, points, curves in shapes:
+        grid = model.predict(points)
+        gt = prepare_targets(curves, grid.transform, model.resolution).grid
+        m = grid_metrics(grid, gt, points=grid.transform.to_grid(points)).as_dict()
+        pwl = to_pwl(grid)
+        pred = PWL(grid.transform.to_input(pwl.vertices), pwl.edges).sample(spacing) if pwl.num_vertices else np.zeros((0, 3))
+        if len(pred) == 0 or not curves:
+            failures.append(name)
+            rows.append(m)
+            continue
+        m["CD"], m["HD"] = curve_distances(pred, resample_curves(curves, spacing))
+        rows.append(m)
+    out: Dict[str, object] = {}
+    for key in ("R_o", "P_o", "C_e", "D_p", "CD", "HD"):
+        vals = [r[key] for r in rows if key in r and np.isfinite(r[key])]
+        out[key] = float(np.mean(vals)) if vals else None
+    out["shapes"] = len(shapes)
+    out["failures"] = failures
+    return out
+
+
+# ---------------------------------------------------------------------- progress
+class _Progress:
+    """tqdm when installed, else one rewritten stderr line; silent when disabled."""
+
+    def __init__(self, total: Optional[int], desc: str, enabled: bool) -> None:
+        self.enabled, self.total, self.desc, self.n, self.t0 = enabled, total, desc, 0, time.perf_counter()
+        self.bar = None
+        if enabled:
+            try:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, desc=desc, unit="shape", leave=True, file=sys.stderr)
+            except ImportError:
+                pass
+
+    def update(self, parts: Dict[str, float]) -> None:
+        self.n += 1
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.set_postfix(loss=f"{parts['loss']:.4f}", refresh=False)
+            self.bar.update(1)
+            return
+        rate = self.n / max(time.perf_counter() - self.t0, 1e-9)
+        total = f"/{self.total}" if self.total else ""
+        print(f"\r{self.desc} {self.n}{total} loss {parts['loss']:.4f} ({rate:.1f} shapes/s)",
+              end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.enabled:
+            print(file=sys.stderr)
+
+
+# ---------------------------------------------------------------------- the command
+def _write_json(path: Path, doc: dict) -> None:
+    from nervecore.io import atomic_write
+
+    with atomic_write(path, "w") as fh:
+        json.dump(doc, fh, indent=2, sort_keys=True)
+        fh.write("\n")
+
+
+def _append_log(path: Path, row: dict) -> None:
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(json.dumps(row, sort_keys=True) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def run(args: argparse.Namespace) -> int:
+    from nervecore.cli import UsageError
+    from nervecore.data import Dataset
+    from nervecore.model import create_model, load_model
+
+    if args.epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
+    out = Path(args.out)
+    ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
+    data = Path(args.data)
+    dataset = Dataset(data, resolution=None)
+    if len(dataset) == 0:
+        raise UsageError(f"--data {data}: no training shapes (*.npz) found")
+
+    dev = dev_set_dir()
+    if args.val == "none":
+        val_dir = None
+    elif args.val == "auto":
+        val_dir = dev
+    else:
+        val_dir = Path(args.val)
+        if not val_dir.is_dir():
+            raise FileNotFoundError(f"--val {val_dir}: no such directory")
+    if dev is not None and data.resolve() == dev:
+        raise UsageError(f"--data {data} is the ABC dev set, which is for validation only; train on a built data set")
+
+    arch = {k: getattr(args, k) for k in _ARCH if getattr(args, k) is not None}
+    if args.resume:
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"--resume: no checkpoint at {ckpt}")
+        model = load_model(args.backend, weights=ckpt)
+        clash = {k: (v, getattr(model.config, k)) for k, v in arch.items() if getattr(model.config, k) != v}
+        if clash:
+            what = ", ".join(f"{k}={v} (checkpoint: {c})" for k, (v, c) in clash.items())
+            raise UsageError(f"--resume: options differ from the checkpoint's: {what}")
+        if model.epochs_trained >= args.epochs:
+            print(f"{out}: already trained for {model.epochs_trained} epochs (--epochs {args.epochs})", file=sys.stderr)
+            return 0
+    else:
+        if ckpt.exists() or log.exists():
+            raise UsageError(f"{out} already holds a run; continue it with --resume or choose another --out")
+        model = create_model(args.backend, seed=args.seed, **arch)
+        out.mkdir(parents=True, exist_ok=True)
+        _write_json(cfg_path, {
+            "backend": args.backend, "seed": args.seed, "data": str(data), "shapes": len(dataset),
+            "validation": str(val_dir) if val_dir else None, "model": model.config.to_dict(),
+        })
+    val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
+    if not args.quiet:
+        print(f"training {model!r} on {len(dataset)} shapes from {data}; "
+              f"validation: {f'{len(val_shapes)} shapes from {val_dir}' if val_shapes else 'none'}", file=sys.stderr)
+
+    cache = {} if args.cache else None
+    samples = _Cached(dataset, model, cache) if cache is not None else dataset
+    while model.epochs_trained < args.epochs:
+        epoch = model.epochs_trained + 1
+        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet)
+        parts: List[Dict[str, float]] = []
+
+        def progress(step, total, p, bar=bar, parts=parts):
+            parts.append(p)
+            bar.update(p)
+
+        t0 = time.perf_counter()
+        try:
+            model.fit(samples, epochs=1, progress=progress)
+        finally:
+            bar.close()
+        row = {"epoch": epoch, "seconds": round(time.perf_counter() - t0, 3), "steps": model.steps_trained}
+        for key in parts[0]:
+            row[key] = float(np.mean([p[key] for p in parts]))
+        model.save(ckpt, optimizer=True)
+        model.save(final)
+        if val_shapes:
+            t1 = time.perf_counter()
+            row["val"] = validate(model, val_shapes)
+            row["val_seconds"] = round(time.perf_counter() - t1, 3)
+        _append_log(log, row)
+        if not args.quiet:
+            v = row.get("val") or {}
+            fmt = lambda x: "n/a" if x is None else f"{x:.4g}"  # noqa: E731
+            extra = "".join(f" {k} {fmt(v.get(k))}" for k in ("R_o", "P_o", "C_e", "D_p", "CD", "HD")) if v else ""
+            print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
+    print(final)
+    return 0
+
+
+class _Cached:
+    """A sequence view of a dataset that keeps each shape's prepared inputs (``--cache``)."""
+
+    def __init__(self, dataset, model, store: dict) -> None:
+        self.dataset, self.model, self.store = dataset, model, store
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int):
+        from nervecore.model import PreparedSample
+
+        if i not in self.store:
+            self.store[i] = PreparedSample(*self.model.prepare(self.dataset[i]))
+        return self.store[i]
