@@ -3,7 +3,8 @@
 * :class:`Noise`: Gaussian noise on the points, sigma in units of the cube edge l = 2 / r
   (the paper uses l/4 and l/2);
 * :class:`Resample`: keep N points (the paper: 16384, 8192, 4096);
-* :class:`Rotate`: a uniformly random rotation, then points and curves re-normalised together.
+* :class:`Rotate`: a uniformly random rotation, then points and curves re-normalised together;
+* :class:`Normalize`: only the re-normalisation (for files whose curves leave the grid).
 
 Each step is a small frozen object called as ``step(shape, rng)``; :class:`Compose` chains
 them and :func:`augment` runs a chain from a seed, so the same seed gives the same sample.
@@ -20,7 +21,7 @@ from ..grid import cube_size
 from ..transform import Normalization
 from .shape import Shape, normalize_together
 
-__all__ = ["Noise", "Resample", "Rotate", "Compose", "augment", "random_rotation"]
+__all__ = ["Noise", "Resample", "Rotate", "Normalize", "Compose", "augment", "random_rotation"]
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,23 @@ class Rotate:
             transform=transform,
             rotation=rot @ r0,
         )
+
+
+@dataclass(frozen=True)
+class Normalize:
+    """Re-normalise points and curves together (bounding-box centre at the origin, largest
+    |coordinate| ``extent``), e.g. for files whose curves reach past the grid [-1, 1]^3.
+    ``transform`` is updated so ``shape_to_source`` still maps back. Draws nothing from ``rng``."""
+
+    extent: float = 0.95
+
+    def __call__(self, shape: Shape, rng: Optional[np.random.Generator] = None) -> Shape:
+        pts = shape.points.astype(np.float64)
+        norm = normalize_together(pts, shape.curves, self.extent)
+        old = shape.transform
+        transform = Normalization(center=old.center + norm.center / old.scale, scale=old.scale * norm.scale)
+        return shape.replace(points=norm.to_grid(pts).astype(np.float32),
+                             curves=[norm.to_grid(c) for c in shape.curves], transform=transform)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from typing import Callable, Iterator, List, Optional, Sequence
 import numpy as np
 
 from ..io import atomic_write
+from ..transform import Normalization
+from .augment import Normalize
 from .shape import Shape
 
 __all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build"]
@@ -270,22 +272,27 @@ class Sample:
     kinds: List[str]
     normals: Optional[np.ndarray] = None
     grid: object = None  # a NerveGrid, or None when the dataset does not encode
+    transform: Optional[Normalization] = None  # the shape's frame: shape = transform.to_grid(source)
 
     @classmethod
     def from_shape(cls, shape: Shape, grid=None) -> "Sample":
-        return cls(shape.name, shape.points, shape.curves, shape.kinds, shape.normals, grid)
+        return cls(shape.name, shape.points, shape.curves, shape.kinds, shape.normals, grid, shape.transform)
 
 
 class Dataset:
     """The samples of a build (``root/manifest.json``, else every ``*.npz`` in ``root``) or a
     list of sample files, each loaded with :func:`~nervecore.data.readers.load_sample`,
-    augmented, and encoded at ``resolution`` (``None``: no grid).
+    augmented, and encoded at ``resolution`` (``None``: no grid). ``normalize=extent`` first
+    re-normalises every shape (points and curves together) for files whose curves are not
+    inside the grid [-1, 1]^3 (the dev set's curves reach 1.00004); by default shapes are used
+    as stored and a curve outside the grid is an error naming the file.
 
     Augmentation is seeded per item from ``(seed, epoch, index)``; call :meth:`set_epoch`
     to draw new variations while keeping every run reproducible.
     """
 
-    def __init__(self, root, resolution: Optional[int] = 32, augment: Optional[Callable] = None, seed: int = 0):
+    def __init__(self, root, resolution: Optional[int] = 32, augment: Optional[Callable] = None, seed: int = 0,
+                 normalize: Optional[float] = None):
         if isinstance(root, (str, Path)):
             root = Path(root)
             if root.is_dir():
@@ -304,6 +311,7 @@ class Dataset:
         self.augment = augment
         self.seed = seed
         self.epoch = 0
+        self.normalize = None if normalize is None else Normalize(float(normalize))
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -316,6 +324,8 @@ class Dataset:
         from .readers import load_sample
 
         shape = load_sample(self.paths[index])
+        if self.normalize is not None:
+            shape = self.normalize(shape)
         if self.augment is not None:
             rng = np.random.default_rng([self.seed, self.epoch, index])
             shape = self.augment(shape, rng)
@@ -330,7 +340,10 @@ class Dataset:
         if self.resolution is not None:
             from ..encode import encode
 
-            grid = encode(shape.curves, self.resolution)
+            try:
+                grid = encode(shape.curves, self.resolution)
+            except ValueError as exc:
+                raise ValueError(f"{self.paths[index]}: {exc}") from exc
         return Sample.from_shape(shape, grid)
 
     def __iter__(self) -> Iterator[Sample]:

@@ -61,8 +61,10 @@ def read_points(path, min_points: int = MIN_POINTS) -> np.ndarray:
         raise ValueError(f"{path}: unknown point-cloud format {suffix!r}; expected one of {POINT_FORMATS}")
     try:
         pts = readers[suffix](path)
-    except (ValueError, FileNotFoundError):
-        raise
+    except ValueError as exc:
+        if str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: cannot read points ({exc})") from exc
     except Exception as exc:  # a corrupt file: say which and why, no deep traceback
         raise ValueError(f"{path}: cannot read points ({type(exc).__name__}: {exc})") from exc
     return _check_points(pts, path, min_points)
