@@ -52,13 +52,11 @@ FIT_DEFAULTS = {
 
 
 # ---------------------------------------------------------------------- residual helpers
-def _rms_max(d: np.ndarray) -> Tuple[float, float]:
-    return (float(np.sqrt(np.mean(d * d))), float(d.max())) if len(d) else (0.0, 0.0)
-
-
 def _ok(d: np.ndarray, tol: float, mx: float) -> bool:
-    rms, big = _rms_max(d)
-    return rms <= tol and big <= mx
+    """RMS of the residuals <= tol and every residual <= mx."""
+    if len(d) == 0:
+        return True
+    return float(d.max()) <= mx and float(d @ d) <= tol * tol * len(d)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -66,10 +64,13 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / n if n > 0 else x
 
 
+_AXES = np.eye(3)
+
+
 def _perp_basis(d: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Two unit vectors orthogonal to unit ``d`` and to each other."""
-    helper = np.eye(3)[int(np.argmin(np.abs(d)))]
-    e2 = _unit(_cross(d, helper))
+    e2 = _cross(d, _AXES[int(np.argmin(np.abs(d)))])
+    e2 = e2 / np.sqrt(e2 @ e2)
     return e2, _cross(d, e2)
 
 
@@ -101,8 +102,9 @@ def _line_fit(pts: np.ndarray) -> _Fit:
     return "line", {"start": a, "end": b}, np.sqrt(np.einsum("ij,ij->i", r, r))
 
 
-def _arc_fit(pts: np.ndarray) -> Optional[_Fit]:
-    """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc."""
+def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
+    """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc.
+    Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks)."""
     if len(pts) < 3:
         return None
     a = pts[0]
@@ -147,6 +149,8 @@ def _arc_fit(pts: np.ndarray) -> Optional[_Fit]:
     dx, dy = x - cx, y - cy
     rho = np.sqrt(dx * dx + dy * dy)
     res = np.sqrt(h * h + (rho - radius) ** 2)
+    if not _ok(res, tol, mx):
+        return None
     th = _angles(dx, dy)
     end = float(th[-1])
     center = a + cx * e1 + cy * m
@@ -372,10 +376,7 @@ def _prim(pts: np.ndarray, tol: float, mx: float) -> Optional[_Fit]:
     f = _line_fit(pts)
     if _ok(f[2], tol, mx):
         return f
-    f = _arc_fit(pts)
-    if f is not None and _ok(f[2], tol, mx):
-        return f
-    return None
+    return _arc_fit(pts, tol, mx)
 
 
 def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
@@ -427,15 +428,17 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
         return _ok(_line_fit(p)[2], tol, mx)
 
     def arc_ok(p):
-        f = _arc_fit(p)
-        return f is not None and _ok(f[2], tol, mx)
+        return _arc_fit(p, tol, mx) is not None
 
     cuts = [0]
     kinds: List[str] = []
     s = 0
     while s < n - 1:  # s strictly increases every pass: terminates
         e_line = _longest(pts, s, line_ok, s + 1)
-        e_arc = _longest(pts, s, arc_ok, s + 2) if s + 2 < n and arc_ok(pts[s : s + 3]) else s
+        if e_line == n - 1:
+            e_arc = s
+        else:
+            e_arc = _longest(pts, s, arc_ok, s + 2) if s + 2 < n and arc_ok(pts[s : s + 3]) else s
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
         # line long enough to be one (min_piece vertices) wins unless the arc doubles its reach.
         if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
@@ -495,9 +498,12 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
         f = _circle_fit(pts)
         if f is not None and _ok(f[2], tol, mx):
             return [(f, pts)]
+    if not closed:
+        f = _prim(pts, tol, mx)  # most paths are one line or arc: skip the corner search
+        if f is not None:
+            return [(f, pts)]
     if not o["split"]:
-        f = None if closed else _prim(pts, tol, mx)
-        return [(f if f is not None else _spline_fit(pts, closed, o["degree"]), pts)]
+        return [(_spline_fit(pts, closed, o["degree"]), pts)]
     corners = corner_indices(pts, closed, o["corner_window"] * l, o["corner_angle"])
     if closed:
         q = pts[:-1]

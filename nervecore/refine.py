@@ -276,6 +276,40 @@ def bridge(
     return PWL(verts, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
 
 
+def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    """The paths of a simple graph without walking it (vectorised).
+
+    Two edges belong to the same path exactly when they share a degree-2 vertex, so the
+    paths are the connected components of that edge-adjacency. Returns the path label of
+    every edge, the number of paths, each path's two end vertices (P, 2) (-1 for loops of
+    degree-2 vertices) and each path's edge count.
+    """
+    e = pwl.edges
+    m, n = len(e), pwl.num_vertices
+    deg = pwl.degrees()
+    ends = e.ravel()
+    order = np.argsort(ends, kind="stable")
+    inc_v, inc_e = ends[order], order // 2
+    start = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))])
+    two = np.flatnonzero(deg == 2)
+    first = start[two]
+    link_a, link_b = inc_e[first], inc_e[first + 1]
+    adj = coo_matrix((np.ones(len(two)), (link_a, link_b)), shape=(m, m))
+    n_paths, label = connected_components(adj, directed=False)
+    # Path ends: edge ends at vertices of degree != 2.
+    term = deg[inc_v] != 2
+    t_lab, t_v = label[inc_e[term]], inc_v[term]
+    o = np.argsort(t_lab, kind="stable")
+    t_lab, t_v = t_lab[o], t_v[o]
+    end_v = np.full((n_paths, 2), -1, dtype=np.int64)
+    cnt = np.bincount(t_lab, minlength=n_paths)
+    pos = np.cumsum(cnt) - cnt
+    has = cnt == 2  # open paths have exactly two end incidences; loops none
+    end_v[has, 0] = t_v[pos[has]]
+    end_v[has, 1] = t_v[pos[has] + 1]
+    return label, n_paths, end_v, np.bincount(label, minlength=n_paths)
+
+
 def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False) -> PWL:
     """Paper step 2: remove paths from a degree-1 vertex to a vertex of degree != 2 (through
     degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` every path from a
@@ -283,40 +317,18 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     vertices are kept either way (a curve whose ends were lost is still a curve)."""
     if pwl.num_edges == 0:
         return pwl
+    label, n_paths, end_v, n_edges = _path_summary(pwl)
     deg = pwl.degrees()
-    drop = np.zeros(pwl.num_edges, dtype=bool)
-    lookup = _EdgeLookup(pwl.edges)
-    for path in pwl.paths():
-        if path[0] == path[-1] and len(path) > 1:
-            continue  # closed loop
-        d0, d1 = deg[path[0]], deg[path[-1]]
-        if d0 != 1 and d1 != 1:
-            continue
-        junction = max(d0, d1) > 2
-        if len(path) < n_p or (brep and junction):
-            drop[lookup(path)] = True
-    if not drop.any():
+    open_ = end_v[:, 0] >= 0
+    d0 = np.where(open_, deg[np.maximum(end_v[:, 0], 0)], 2)
+    d1 = np.where(open_, deg[np.maximum(end_v[:, 1], 0)], 2)
+    dangling = open_ & ((d0 == 1) | (d1 == 1))
+    short = n_edges + 1 < n_p
+    junction = np.maximum(d0, d1) > 2
+    drop_path = dangling & (short | (bool(brep) & junction))
+    if not drop_path.any():
         return pwl
-    return _compact(pwl.vertices, pwl.edges[~drop])
-
-
-class _EdgeLookup:
-    """Edge indices of the consecutive vertex pairs of a path (edges must be simple)."""
-
-    def __init__(self, edges: np.ndarray) -> None:
-        self.key = self._keys(edges)
-        self.order = np.argsort(self.key, kind="stable")
-        self.sorted = self.key[self.order]
-
-    @staticmethod
-    def _keys(edges: np.ndarray) -> np.ndarray:
-        e = np.sort(edges, axis=1).astype(np.int64)
-        return e[:, 0] * (1 << 31) + e[:, 1]
-
-    def __call__(self, path: np.ndarray) -> np.ndarray:
-        q = self._keys(np.stack([path[:-1], path[1:]], axis=1))
-        pos = np.clip(np.searchsorted(self.sorted, q), 0, len(self.sorted) - 1)
-        return self.order[pos]
+    return _compact(pwl.vertices, pwl.edges[~drop_path[label]])
 
 
 def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta_p"]) -> PWL:
@@ -325,39 +337,50 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
     if pwl.num_edges == 0:
         return pwl
+    label, n_paths, end_v, _ = _path_summary(pwl)
     deg = pwl.degrees()
     v = pwl.vertices
-    groups: Dict[Tuple[int, int], List[np.ndarray]] = {}
     lim = delta_p * cube_size(resolution)
-    drop_paths: List[np.ndarray] = []
-    for path in pwl.paths():
-        a, b = int(path[0]), int(path[-1])
-        if deg[a] <= 2 or deg[b] <= 2:
-            continue
-        if a == b:
-            if np.max(np.linalg.norm(v[path] - v[a], axis=1)) < lim:
-                drop_paths.append(path)
-            continue
-        groups.setdefault((min(a, b), max(a, b)), []).append(path)
+    open_ = end_v[:, 0] >= 0
+    both = open_ & (deg[np.maximum(end_v[:, 0], 0)] > 2) & (deg[np.maximum(end_v[:, 1], 0)] > 2)
+    cand = np.flatnonzero(both)
+    if len(cand) == 0:
+        return pwl
+    key = np.sort(end_v[cand], axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    loops = cand[key[:, 0] == key[:, 1]]
+    multi = cand[(counts[inv] > 1) & (key[:, 0] != key[:, 1])]
+    if len(loops) == 0 and len(multi) == 0:
+        return pwl
+    order = np.argsort(label, kind="stable")
+    cnt = np.bincount(label, minlength=n_paths)
+    pstart = np.cumsum(cnt) - cnt
+    edge_len = pwl.edge_lengths()
+
+    def verts(p: int) -> np.ndarray:
+        return np.unique(pwl.edges[order[pstart[p] : pstart[p] + cnt[p]]].ravel())
+
+    drop = np.zeros(n_paths, dtype=bool)
+    for p in loops.tolist():
+        if np.max(np.linalg.norm(v[verts(p)] - v[end_v[p, 0]], axis=1)) < lim:
+            drop[p] = True
+    groups: Dict[int, List[int]] = {}
+    for p, g in zip(cand.tolist(), inv.tolist()):
+        if counts[g] > 1 and end_v[p, 0] != end_v[p, 1]:
+            groups.setdefault(g, []).append(p)
     for paths in groups.values():
-        if len(paths) < 2:
-            continue
-        lengths = [float(np.linalg.norm(np.diff(v[p], axis=0), axis=1).sum()) for p in paths]
-        order = np.argsort(lengths, kind="stable").tolist()
-        kept: List[np.ndarray] = []
-        for k in order:  # shortest first; a path close to a kept one is dropped
+        lengths = [float(edge_len[order[pstart[p] : pstart[p] + cnt[p]]].sum()) for p in paths]
+        kept: List[int] = []
+        for k in np.argsort(lengths, kind="stable").tolist():  # shortest first
             p = paths[k]
-            if any(_mean_distance(v[p], v[q]) < lim for q in kept):
-                drop_paths.append(p)
+            if any(_mean_distance(v[verts(p)], v[verts(q)]) < lim for q in kept):
+                drop[p] = True
             else:
                 kept.append(p)
-    if not drop_paths:
+    if not drop.any():
         return pwl
-    lookup = _EdgeLookup(pwl.edges)
-    drop = np.zeros(pwl.num_edges, dtype=bool)
-    for p in drop_paths:
-        drop[lookup(p)] = True
-    return _compact(v, pwl.edges[~drop])
+    return _compact(v, pwl.edges[~drop[label]])
 
 
 def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -434,7 +457,6 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
-        g = clean(g, r, o["merge_tol"])
         g = remove_spurs(g, r, o["n_p"], brep=bool(o["brep"]))
         g = merge_multipaths(g, r, o["delta_p"])
         if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
