@@ -11,7 +11,9 @@ each a function of its own, until nothing changes:
 4. :func:`bridge`: beyond the paper - a dangling end whose tangent ray meets another dangling
    end's ray (a lost corner) or passes next to a vertex (a lost T-junction) within ``delta_r``
    is joined to it, so step 2 with ``brep=True`` does not delete the curve behind a gap;
-5. :func:`remove_spurs` with ``brep=True``: long protruding paths too (B-Rep: no free ends);
+5. with ``brep=True`` (B-Rep: no free ends): :func:`close_ends` joins the dangling ends left
+   to the nearest end or vertex within ``delta_r``, then :func:`remove_spurs` removes the
+   long protruding paths that still have a free end;
 6. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
    endpoints closer than ``delta_p`` keep the shortest;
 7. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
@@ -38,6 +40,7 @@ __all__ = [
     "clean",
     "reconnect",
     "bridge",
+    "close_ends",
     "remove_spurs",
     "merge_multipaths",
     "collapse_small_cycles",
@@ -276,6 +279,57 @@ def bridge(
     return PWL(verts, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
 
 
+def close_ends(
+    pwl: PWL,
+    resolution: int,
+    delta_r: float = DEFAULTS["delta_r"],
+    tangent_steps: int = DEFAULTS["tangent_steps"],
+) -> PWL:
+    """B-Rep closure of the dangling ends the tangent tests left (run before the ``brep``
+    removal of long protruding paths, which would otherwise delete a real curve behind a gap).
+
+    A B-Rep has no free ends, and short spurs are gone by now, so a remaining end is a broken
+    curve: two ends closer than ``delta_r * l`` are joined (nearest pairs first); an end left
+    over is joined to the nearest vertex within ``delta_r * l`` ahead of it (positive along
+    its tangent, off its own tail). Ends with nothing near are left to the removal step.
+    """
+    ends, out, tails = _dangling(pwl, tangent_steps)
+    if len(ends) == 0:
+        return pwl
+    reach = delta_r * cube_size(resolution)
+    v = pwl.vertices
+    pos = v[ends]
+    new_e: List[Tuple[int, int]] = []
+    used = np.zeros(len(ends), dtype=bool)
+    if len(ends) >= 2:
+        pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
+        if len(pairs):
+            keep = [k for k, (a, b) in enumerate(pairs.tolist()) if ends[b] not in tails[a]]
+            pairs = pairs[keep]
+            dist = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            for a, b in _greedy_pairs(pairs[:, 0], pairs[:, 1], dist, len(ends)):
+                used[a] = used[b] = True
+                new_e.append((int(ends[a]), int(ends[b])))
+    rest = np.flatnonzero(~used)
+    if len(rest):
+        tree = cKDTree(v)
+        for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], reach)):
+            own = set(tails[a])
+            best, best_d = -1, np.inf
+            for q in near:
+                if q in own:
+                    continue
+                d = v[q] - pos[a]
+                dist = float(np.sqrt(d @ d))
+                if float(d @ out[a]) > 0.0 and dist < best_d:
+                    best, best_d = q, dist
+            if best >= 0:
+                new_e.append((int(ends[a]), best))
+    if not new_e:
+        return pwl
+    return PWL(v, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
+
+
 def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     """The paths of a simple graph without walking it (vectorised).
 
@@ -457,6 +511,9 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
+        if o["brep"]:
+            g = remove_spurs(g, r, o["n_p"], brep=False)
+            g = close_ends(g, r, o["delta_r"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=bool(o["brep"]))
         g = merge_multipaths(g, r, o["delta_p"])
         if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
