@@ -252,3 +252,58 @@ def test_load_model_errors(tmp_path):
     np.savez(tmp_path / "x.npz", points=np.zeros((3, 3)))
     with pytest.raises(ValueError, match="not a nervecore weights file"):
         load_model("torch", weights=tmp_path / "x.npz")
+
+
+def numpy_forward(w, cfg: ModelConfig, x, mask_e):
+    """The whole network in NumPy, straight from the shared layout's definition (a parity oracle)."""
+    r, s = cfg.resolution, cfg.negative_slope
+    act = lambda z: np.where(z > 0, z, s * z)  # noqa: E731
+
+    def mlp(v, name):
+        for i in range(cfg.decoder_layers):
+            v = v @ w[f"{name}{i}.weight"] + w[f"{name}{i}.bias"]
+            v = v if i == cfg.decoder_layers - 1 else act(v)
+        return v
+
+    h = x.features.astype(np.float64)
+    for i in range(cfg.point_layers):
+        h = act(h @ w[f"encoder0.point{i}.weight"] + w[f"encoder0.point{i}.bias"])
+    h = h.max(axis=1)
+    pooled = np.zeros((r**3, h.shape[1]))
+    np.add.at(pooled, x.cube, h)
+    g = (pooled * x.inverse_count[:, None]).reshape(r, r, r, -1)
+    for i in range(cfg.conv_layers):
+        W, b = w[f"encoder0.conv{i}.weight"], w[f"encoder0.conv{i}.bias"]
+        pad = np.pad(g, ((1, 1), (1, 1), (1, 1), (0, 0)))
+        out = np.zeros((r, r, r, W.shape[-1]))
+        for di in range(3):
+            for dj in range(3):
+                for dk in range(3):
+                    out += pad[di : di + r, dj : dj + r, dk : dk + r] @ W[di, dj, dk]
+        g = act(out + b)
+    f = g.reshape(r**3, -1)
+    sig = lambda z: 1.0 / (1.0 + np.exp(-z))  # noqa: E731
+    occ = np.zeros(r**3)
+    occ[x.mask_o.ravel()] = sig(mlp(f[x.mask_o.ravel()], "occupancy"))[:, 0]
+    fz = np.concatenate([f, np.zeros((1, f.shape[1]))])  # row r^3: the zero feature outside the grid
+    ori, pts = np.zeros((r**3, 3)), np.zeros((r**3, 3))
+    flat = np.flatnonzero(mask_e)
+    ijk = np.stack(np.unravel_index(flat, (r, r, r)), axis=1)
+    for a, stride in enumerate((r * r, r, 1)):
+        lower = np.where(ijk[:, a] > 0, flat - stride, r**3)
+        ori[flat, a] = sig(mlp(np.concatenate([f[flat], fz[lower]], axis=1), "orientation"))[:, 0]
+    pts[flat] = np.clip(mlp(f[flat], "point"), -1, 1)
+    return occ.reshape(r, r, r), ori.reshape(r, r, r, 3), pts.reshape(r, r, r, 3)
+
+
+def test_forward_matches_a_numpy_reference():
+    """Torch computes exactly the documented network (what a JAX backend must match too)."""
+    model = tiny(resolution=6, width=8, seed=7)
+    model.fit([box_shape(400, seed=3)] * 2)  # non-trivial biases
+    x = prepare_inputs(box_shape(400, seed=4).points, model.config)
+    mask_e = x.mask_o.copy()
+    out = model.predict_inputs(x, mask_e)
+    occ, ori, pts = numpy_forward(model.get_weights(), model.config, x, mask_e)
+    assert np.allclose(out.occupancy_prob, occ, atol=1e-5)
+    assert np.allclose(out.orientation_prob, ori, atol=1e-5)
+    assert np.allclose(out.points, pts, atol=1e-5)

@@ -28,7 +28,7 @@ class MLP(nn.Module):
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < n - 1 or self.last_activation:
-                x = F.leaky_relu(x, self.slope)
+                x = F.leaky_relu(x, self.slope, inplace=True)
         return x
 
 
@@ -49,7 +49,7 @@ class Encoder(nn.Module):
         pooled = torch.zeros(r**3, self.width, dtype=x.dtype).index_add_(0, cube, x) * inverse_count[:, None]
         g = pooled.t().reshape(1, self.width, r, r, r)
         for conv in self.conv:
-            g = F.leaky_relu(conv(g), self.slope)
+            g = F.leaky_relu(conv(g), self.slope, inplace=True)
         return g.reshape(self.width, r**3).t()
 
 
