@@ -27,10 +27,10 @@ __all__ = ["synthetic_shape", "synthetic_solid", "FAMILIES"]
 
 #: Part families and how often each is drawn (ABC: mostly prismatic, many thin parts).
 FAMILIES = {
-    "plate": 0.30,
+    "plate": 0.34,
     "bracket": 0.14,
-    "block": 0.18,
-    "revolved": 0.16,
+    "block": 0.16,
+    "revolved": 0.14,
     "primitives": 0.10,
     "sketch": 0.12,
 }
@@ -536,7 +536,7 @@ def _plate(rng) -> object:
     edges, poly = _outline(rng, length, width)
     solid = _prism(_face(edges), (0, 0, thick))
     fp = _Footprint(poly)
-    if rng.random() < 0.5:  # rounded or chamfered outline corners
+    if rng.random() < 0.65:  # rounded or chamfered outline corners
         verticals = _lines_along(solid, 2)
         chosen = _pick(rng, verticals, int(rng.integers(1, len(verticals) + 1)))
         r = min(width, length) * rng.uniform(0.04, 0.12)
@@ -698,7 +698,7 @@ def _sketch(rng) -> object:
     length = 100.0
     width = length * rng.uniform(0.4, 1.0)
     edges, poly = _outline(rng, length, width) if rng.random() < 0.5 else _spline_outline(rng, length, width)
-    height = length * rng.uniform(0.05, 0.4)
+    height = length * (rng.uniform(0.03, 0.1) if rng.random() < 0.5 else rng.uniform(0.1, 0.4))
     solid = _prism(_face(edges), (0, 0, height))
     fp = _Footprint(poly)
     if rng.random() < 0.5:
