@@ -1,0 +1,253 @@
+"""``JaxModel``: the :class:`nervecore.model.Model` hooks in JAX (jit-compiled forward, masked
+losses, optax Adam), with inputs padded to size buckets so clouds of different sizes reuse
+the compiled functions.
+
+Buckets: a cloud of N points is padded to :func:`point_bucket` (N) (the next of 4, 5, 6, 7 x a
+power of two, at least 256: at most 25 % padding, four compilations per octave of cloud
+sizes); padded points get zero features and cube index ``r^3``, which the pooling drops, so
+they change nothing. Cube lists (M_o, M_e) are padded to :func:`cube_bucket` (a power of two,
+at least 64, at most r^3) with index ``r^3`` (a zero feature row) and loss weight 0. The
+decoders are cheap next to the encoder, so their coarser buckets cost little.
+
+The compiled functions are module-level, keyed by the network's configuration and the bucket
+sizes, so every model of one configuration shares them. :func:`trace_counts` says how often
+each was traced (compiled), for tests and benchmarks.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import functools
+from typing import Dict, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from nervecore.model import Model, ModelConfig, NetworkInputs, NetworkOutputs, Targets, lower_neighbours
+
+from . import network
+
+__all__ = ["JaxModel", "point_bucket", "cube_bucket", "trace_counts"]
+
+_TRACES: "collections.Counter[str]" = collections.Counter()
+_MIN_POINTS = 256
+_MIN_CUBES = 64
+
+
+def trace_counts() -> Dict[str, int]:
+    """How many times each jit-compiled function was traced in this process (a diagnostic)."""
+    return dict(_TRACES)
+
+
+def point_bucket(n: int) -> int:
+    """Padded size of a cloud of ``n`` points: the smallest m * 2^e >= n with m in 4..7 (>= 256)."""
+    n = int(n)
+    if n <= _MIN_POINTS:
+        return _MIN_POINTS
+    base = 1 << ((n - 1).bit_length() - 3)
+    return next(m * base for m in (4, 5, 6, 7, 8) if m * base >= n)
+
+
+def cube_bucket(n: int, resolution: int) -> int:
+    """Padded length of a list of ``n`` cubes: the next power of two (>= 64), at most r^3."""
+    n = max(int(n), 1)
+    return min(max(1 << (n - 1).bit_length(), _MIN_CUBES), int(resolution) ** 3)
+
+
+def _network_key(config: ModelConfig) -> ModelConfig:
+    """The config with the options the forward pass ignores set to defaults (one compilation
+    serves models differing only in threshold, extent or learning rate)."""
+    d = ModelConfig()
+    return dataclasses.replace(config, threshold=d.threshold, extent=d.extent, learning_rate=d.learning_rate)
+
+
+# ---------------------------------------------------------------------- compiled functions
+@functools.partial(jax.jit, static_argnames=("config",))
+def _encode(params, features, cube, inverse_count, config: ModelConfig):
+    _TRACES["encode"] += 1
+    feats = network.encode(params, features, cube, inverse_count, config)
+    return feats[:1] if config.num_encoders == 1 else feats
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _occupancy(params, feat, idx_o, config: ModelConfig):
+    _TRACES["occupancy"] += 1
+    return jax.nn.sigmoid(network.decode_occupancy(params, feat, idx_o, config))
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _edges(params, f_ori, f_pnt, idx_e, lower_e, config: ModelConfig):
+    _TRACES["edges"] += 1
+    ori = jax.nn.sigmoid(network.decode_orientation(params, f_ori, idx_e, lower_e, config))
+    pnt = jnp.clip(network.decode_point(params, f_pnt, idx_e, config), -1.0, 1.0)
+    return ori, pnt
+
+
+def _optimizer(config: ModelConfig) -> optax.GradientTransformation:
+    """Adam as torch.optim.Adam's defaults (betas 0.9 / 0.999, eps 1e-8 outside the sqrt)."""
+    return optax.adam(config.learning_rate, b1=0.9, b2=0.999, eps=1e-8)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _train_step(params, opt_state, batch, config: ModelConfig):
+    _TRACES["train_step"] += 1
+
+    def loss_fn(p):
+        parts = network.losses(p, batch, config)
+        return parts["loss"], parts
+
+    (_, parts), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+    updates, opt_state = _optimizer(config).update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, parts
+
+
+# ---------------------------------------------------------------------- padding
+def _pad(a: np.ndarray, size: int, fill) -> np.ndarray:
+    """``a`` padded along axis 0 to ``size`` rows of ``fill``."""
+    if len(a) == size:
+        return a
+    out = np.full((size,) + a.shape[1:], fill, dtype=a.dtype)
+    out[: len(a)] = a
+    return out
+
+
+def _point_arrays(inputs: NetworkInputs):
+    """(features, cube, inverse_count) padded to the cloud's point bucket."""
+    r3 = inputs.resolution**3
+    nb = point_bucket(inputs.num_points)
+    features = _pad(np.asarray(inputs.features, dtype=np.float32), nb, 0.0)
+    cube = _pad(np.asarray(inputs.cube, dtype=np.int32), nb, r3)
+    return features, cube, np.asarray(inputs.inverse_count, dtype=np.float32)
+
+
+def _cube_list(flat: np.ndarray, r: int):
+    """Padded cube indices, their lower neighbours and 1/0 weights of a flat index list."""
+    size = cube_bucket(len(flat), r)
+    idx = _pad(flat.astype(np.int32), size, r**3)
+    lower = _pad(lower_neighbours(flat, r).astype(np.int32), size, r**3)
+    weight = _pad(np.ones(len(flat), np.float32), size, 0.0)
+    return idx, lower, weight
+
+
+def _check_mask(mask: np.ndarray, r: int, name: str) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.shape != (r, r, r):
+        raise ValueError(f"{name} must have shape {(r, r, r)}, got {m.shape}")
+    return m.astype(bool)
+
+
+# ---------------------------------------------------------------------- the model
+class JaxModel(Model):
+    """NerVE in JAX (float32, jit-compiled on JAX's default device), Adam from optax."""
+
+    backend = "jax"
+
+    def _build(self, weights: Dict[str, np.ndarray]) -> None:
+        self._key = _network_key(self.config)
+        self._set_weights(weights)
+        self._opt_state = _optimizer(self.config).init(self.params)
+
+    def _get_weights(self) -> Dict[str, np.ndarray]:
+        return {n: np.asarray(w) for n, w in self.params.items()}
+
+    def _set_weights(self, weights: Dict[str, np.ndarray]) -> None:
+        self.params = {n: jnp.asarray(np.asarray(w, dtype=np.float32)) for n, w in weights.items()}
+
+    # -- inference -------------------------------------------------------------------
+    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
+        r = inputs.resolution
+        feats = _encode(self.params, *_point_arrays(inputs), config=self._key)
+        f_occ, f_ori, f_pnt = (feats[0],) * 3 if len(feats) == 1 else feats
+        flat_o = np.flatnonzero(inputs.mask_o)
+        idx_o, _, _ = _cube_list(flat_o, r)
+        occ_prob = np.zeros(r**3, dtype=np.float32)
+        occ_prob[flat_o] = np.asarray(_occupancy(self.params, f_occ, idx_o, config=self._key))[: len(flat_o)]
+        if mask_e is None:
+            mask_e = (occ_prob >= self.config.threshold).reshape(r, r, r)
+        mask_e = _check_mask(mask_e, r, "mask_e")
+        flat_e = np.flatnonzero(mask_e)
+        ori_prob = np.zeros((r**3, 3), dtype=np.float32)
+        points = np.zeros((r**3, 3), dtype=np.float32)
+        if len(flat_e):
+            idx_e, lower_e, _ = _cube_list(flat_e, r)
+            ori, pnt = _edges(self.params, f_ori, f_pnt, idx_e, lower_e, config=self._key)
+            ori_prob[flat_e] = np.asarray(ori)[: len(flat_e)]
+            points[flat_e] = np.asarray(pnt)[: len(flat_e)]
+        return NetworkOutputs(
+            occupancy_prob=occ_prob.reshape(r, r, r),
+            orientation_prob=ori_prob.reshape(r, r, r, 3),
+            points=points.reshape(r, r, r, 3),
+            mask_e=mask_e,
+        )
+
+    # -- training --------------------------------------------------------------------
+    def _batch(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, np.ndarray]:
+        """Padded arrays of one training shape (see :func:`nervecore_jax.network.losses`)."""
+        r = inputs.resolution
+        features, cube, inverse_count = _point_arrays(inputs)
+        flat_o = np.flatnonzero(inputs.mask_o)
+        idx_o, _, w_o = _cube_list(flat_o, r)
+        flat_e = np.flatnonzero(_check_mask(targets.mask_e, r, "targets.mask_e"))
+        idx_e, lower_e, w_e = _cube_list(flat_e, r)
+        occ = np.asarray(targets.occupancy, dtype=np.float32).reshape(-1)
+        ori = np.asarray(targets.orientation, dtype=np.float32).reshape(-1, 3)
+        pnt = np.asarray(targets.points, dtype=np.float32).reshape(-1, 3)
+        return {
+            "features": features,
+            "cube": cube,
+            "inverse_count": inverse_count,
+            "idx_o": idx_o,
+            "w_o": w_o,
+            "gt_occ": _pad(occ[flat_o], len(idx_o), 0.0),
+            "idx_e": idx_e,
+            "lower_e": lower_e,
+            "w_e": w_e,
+            "gt_ori": _pad(ori[flat_e], len(idx_e), 0.0),
+            "gt_pnt": _pad(pnt[flat_e], len(idx_e), 0.0),
+        }
+
+    def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
+        batch = self._batch(inputs, targets)
+        self.params, self._opt_state, parts = _train_step(self.params, self._opt_state, batch, config=self.config)
+        return {k: float(v) for k, v in parts.items()}
+
+    # -- Adam state in the shared names ---------------------------------------------------
+    def _adam_index(self) -> int:
+        for i, s in enumerate(self._opt_state):
+            if isinstance(s, optax.ScaleByAdamState):
+                return i
+        raise RuntimeError("optax.adam state has no ScaleByAdamState")  # pragma: no cover
+
+    def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
+        adam = self._opt_state[self._adam_index()]
+        step = int(adam.count)
+        if step == 0:
+            return None  # never stepped
+        out: Dict[str, np.ndarray] = {"step": np.array(step, dtype=np.float32)}
+        for name in self.params:
+            out[f"m.{name}"] = np.array(adam.mu[name], dtype=np.float32)
+            out[f"v.{name}"] = np.array(adam.nu[name], dtype=np.float32)
+        return out
+
+    def _set_optimizer_state(self, opt: Dict[str, np.ndarray]) -> None:
+        names = list(self.params)
+        need = ["step"] + [f"{w}.{n}" for n in names for w in ("m", "v")]
+        missing = [k for k in need if k not in opt]
+        if missing:
+            raise ValueError(f"optimizer state incomplete (missing {', '.join(missing[:3])} ...)")
+        for n in names:
+            for w in ("m", "v"):
+                if np.shape(opt[f"{w}.{n}"]) != self.params[n].shape:
+                    raise ValueError(f"optimizer state {w}.{n} has shape {np.shape(opt[f'{w}.{n}'])}, the weight {self.params[n].shape}")
+        i = self._adam_index()
+        adam = self._opt_state[i]._replace(
+            count=jnp.asarray(int(round(float(opt["step"]))), dtype=jnp.int32),
+            mu={n: jnp.asarray(np.asarray(opt[f"m.{n}"], dtype=np.float32)) for n in names},
+            nu={n: jnp.asarray(np.asarray(opt[f"v.{n}"], dtype=np.float32)) for n in names},
+        )
+        state = list(self._opt_state)
+        state[i] = adam
+        self._opt_state = tuple(state)
