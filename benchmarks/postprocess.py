@@ -208,7 +208,8 @@ def main(argv=None) -> int:
               f"{m('p'):5.3f} {m('r'):5.3f} {m('f1'):5.3f} {float(np.median(row['ms'])):6.2f} {row['fail']:5d}")
     if args.per_shape:
         for (setting, method), row in rows.items():
-            print(setting, method, " ".join(f"{v:.2f}" for v in row["f1"]))
+            print(f"{setting:>9} {method:>9} F1 ", " ".join(f"{v:.2f}" for v in row["f1"]))
+            print(f"{setting:>9} {method:>9} CD ", " ".join(f"{v:.5f}" for v in row["cd"]))
     return 0
 
 

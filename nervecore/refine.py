@@ -290,8 +290,8 @@ def close_ends(
 
     A B-Rep has no free ends, and short spurs are gone by now, so a remaining end is a broken
     curve: two ends closer than ``delta_r * l`` are joined (nearest pairs first); an end left
-    over is joined to the nearest vertex within ``delta_r * l`` ahead of it (positive along
-    its tangent, off its own tail). Ends with nothing near are left to the removal step.
+    over is joined to the nearest vertex within ``delta_r * l`` not back along its own curve
+    (within 120 degrees of its tangent, off its own tail). Ends with nothing near are left to the removal step.
     """
     ends, out, tails = _dangling(pwl, tangent_steps)
     if len(ends) == 0:
@@ -321,7 +321,9 @@ def close_ends(
                     continue
                 d = v[q] - pos[a]
                 dist = float(np.sqrt(d @ d))
-                if float(d @ out[a]) > 0.0 and dist < best_d:
+                # Anything not back along its own curve (within 120 degrees of the tangent): an
+                # end sitting on a lost corner continues sideways.
+                if float(d @ out[a]) > -0.5 * dist and dist < best_d:
                     best, best_d = q, dist
             if best >= 0:
                 new_e.append((int(ends[a]), best))
@@ -505,17 +507,23 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     o = {**DEFAULTS, **options}
     r = int(resolution)
     g = clean(pwl, r, o["merge_tol"])
+    # Rounds of repairs until nothing changes. They terminate: each round is a finite pass,
+    # and the loop is capped at max_rounds anyway.
     for _ in range(int(o["max_rounds"])):
         before = (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum())
         g = collapse_small_cycles(g, r, o["cycle_radius"])
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
+        g = remove_spurs(g, r, o["n_p"], brep=False)
         if o["brep"]:
-            g = remove_spurs(g, r, o["n_p"], brep=False)
             g = close_ends(g, r, o["delta_r"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=bool(o["brep"]))
         g = merge_multipaths(g, r, o["delta_p"])
         if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
             break
+    if o["brep"]:
+        # Long protruding paths go once, after the repairs: removing two at one junction can
+        # leave a new free end there, and peeling again would eat the real curve behind it.
+        g = remove_spurs(g, r, o["n_p"], brep=True)
+        g = merge_multipaths(g, r, o["delta_p"])
     return g
