@@ -284,12 +284,14 @@ def close_ends(
     resolution: int,
     delta_r: float = DEFAULTS["delta_r"],
     tangent_steps: int = DEFAULTS["tangent_steps"],
+    consistency: float = DEFAULTS["consistency"],
 ) -> PWL:
     """B-Rep closure of the dangling ends the tangent tests left (run before the ``brep``
     removal of long protruding paths, which would otherwise delete a real curve behind a gap).
 
     A B-Rep has no free ends, and short spurs are gone by now, so a remaining end is a broken
-    curve: two ends closer than ``delta_r * l`` are joined (nearest pairs first); an end left
+    curve: two ends closer than ``delta_r * l`` are joined, and so are two ends up to
+    ``2 delta_r * l`` apart that pass the paper's tangent test (nearest pairs first); an end left
     over is joined to the nearest vertex within ``delta_r * l`` not back along its own curve
     (within 120 degrees of its tangent, off its own tail). Ends with nothing near are left to the removal step.
     """
@@ -302,11 +304,18 @@ def close_ends(
     new_e: List[Tuple[int, int]] = []
     used = np.zeros(len(ends), dtype=bool)
     if len(ends) >= 2:
-        pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
+        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
         if len(pairs):
             keep = [k for k, (a, b) in enumerate(pairs.tolist()) if ends[b] not in tails[a]]
-            pairs = pairs[keep]
-            dist = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+            pairs = pairs[keep].reshape(-1, 2)
+            d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+            dist = np.linalg.norm(d, axis=1)
+            t2 = d / np.maximum(dist, 1e-300)[:, None]
+            score = np.einsum("ij,ij->i", out[pairs[:, 0]], t2) - np.einsum("ij,ij->i", out[pairs[:, 1]], t2)
+            # Any two ends within delta_r; ends facing each other (the paper's tangent test)
+            # up to 2 delta_r - a gap of several lost cubes on one curve.
+            ok = (dist < reach) | (score > consistency)
+            pairs, dist = pairs[ok], dist[ok]
             for a, b in _greedy_pairs(pairs[:, 0], pairs[:, 1], dist, len(ends)):
                 used[a] = used[b] = True
                 new_e.append((int(ends[a]), int(ends[b])))
@@ -517,7 +526,7 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         if o["brep"]:
-            g = close_ends(g, r, o["delta_r"], o["tangent_steps"])
+            g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"])
         g = merge_multipaths(g, r, o["delta_p"])
         if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
             break
