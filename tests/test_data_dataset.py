@@ -149,3 +149,35 @@ def test_cli_usage_errors(argv, tmp_path, monkeypatch, capsys):
     assert main(argv) == 2
     assert "error" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_step_build_lists_bad_files(tmp_path):
+    pytest.importorskip("OCP")
+    from nervecore.data import synthetic as syn
+
+    from .test_data_brep import _write_step
+
+    src = tmp_path / "step"
+    (src / "sub").mkdir(parents=True)
+    _write_step(syn._cut(syn._box(0, 0, 0, 40, 20, 4), syn._cylinder((20, 10, -1), 5, 6)), src / "sub" / "plate.STEP")
+    (src / "broken.stp").write_text("ISO-10303-21;\nnonsense\n")
+    report = build("step", tmp_path / "out", input_dir=src, n_points=512, progress=False)
+    assert [r["name"] for r in report.built] == ["sub__plate"]
+    assert [r["name"] for r in report.failed] == ["broken"] and "broken.stp" in report.failed[0]["error"]
+    assert report.built[0]["kinds"] == {"circle": 2, "line": 12}
+
+
+def test_cli_abc_build_and_plain_progress(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("yaml")
+    import sys
+
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # the plain fallback when tqdm is missing
+    src = tmp_path / "abc"
+    src.mkdir()
+    _write_abc(src)
+    out = tmp_path / "out"
+    assert main(["dataset", "build", "--source", "abc", str(src), "--out", str(out), "--points", "256"]) == 0
+    io = capsys.readouterr()
+    assert "built 1, already there 0, failed 0" in io.out
+    assert "dataset abc: 1/1" in io.err
+    assert Dataset(out, resolution=8)[0].points.shape == (256, 3)

@@ -247,3 +247,36 @@ def test_read_obj_mesh_fans_polygons(tmp_path):
     (tmp_path / "r.obj").write_text("v 0 0 0\nf 1 2 3\n")
     with pytest.raises(ValueError, match="does not exist"):
         read_obj_mesh(tmp_path / "r.obj")
+
+
+@settings(max_examples=30)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_sample_surface_is_area_weighted_and_on_the_mesh(seed):
+    from nervecore.data.brep import sample_surface
+
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(0.2, 5.0)  # the second triangle is k times the first one's area
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0, 0, 1 + k], [0, 1, 1]], dtype=float)
+    t = np.array([[0, 1, 2], [3, 4, 5]])
+    pts, nrm = sample_surface(v, t, 4000, rng)
+    first = np.isclose(pts[:, 2], 0.0)
+    second = np.isclose(pts[:, 0], 0.0) & (pts[:, 2] >= 1 - 1e-12)
+    assert np.all(first | second)
+    assert np.all(pts[first, 0] + pts[first, 1] <= 1 + 1e-12) and np.all(pts[first, :2] >= -1e-12)
+    frac = first.mean()
+    assert abs(frac - 1 / (1 + k)) < 4 * np.sqrt(frac * (1 - frac) / 4000) + 0.01
+    np.testing.assert_allclose(np.abs(nrm[first]), [[0, 0, 1]] * first.sum())
+
+
+@settings(max_examples=30)
+@given(seed=st.integers(0, 2**32 - 1), extent=st.floats(0.1, 1.0))
+def test_normalize_together_box(seed, extent):
+    from nervecore.data.shape import normalize_together
+
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(50, 3)) * rng.uniform(0.01, 100, 3) + rng.normal(size=3) * 100
+    curves = [rng.normal(size=(5, 3)) * 50 for _ in range(3)]
+    norm = normalize_together(pts, curves, extent)
+    allp = norm.to_grid(np.concatenate([pts] + curves))
+    assert np.isclose(np.abs(allp).max(), extent)
+    np.testing.assert_allclose((allp.max(0) + allp.min(0)) / 2, 0, atol=1e-9)

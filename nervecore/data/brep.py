@@ -88,15 +88,28 @@ def shape_from_brep(solid, seed: int = 0, options: BRepOptions = BRepOptions(), 
     rng = np.random.default_rng(seed)
     points, normals = sample_surface(vertices, triangles, options.n_points, rng, tri_normals)
     norm = normalize_together(points, curves, options.extent, extra=vertices)
+    curves = [norm.to_grid(c) for c in curves]
+    curves = [c if _max_step(c) <= options.spacing else _resample(c, options.spacing) for c in curves]
     return Shape(
         points=norm.to_grid(points).astype(np.float32),
-        curves=[norm.to_grid(c) for c in curves],
+        curves=curves,
         kinds=kinds,
         normals=normals.astype(np.float32) if options.normals else None,
         transform=norm,
         name=name,
         meta=dict(meta or {}),
     )
+
+
+def _max_step(polyline: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(polyline, axis=0), axis=1).max())
+
+
+def _resample(polyline: np.ndarray, spacing: float) -> np.ndarray:
+    """Guard: the provisional scale was too small (a loose bounding box); resample by arc length."""
+    from ..metrics import resample
+
+    return resample(polyline, 0.999 * spacing)
 
 
 def sample_surface(vertices: np.ndarray, triangles: np.ndarray, n: int, rng: np.random.Generator,
