@@ -151,3 +151,19 @@ def test_options_are_validated():
         BRepOptions(sharp_angle=200)
     with pytest.raises(ValueError, match="spacing"):
         BRepOptions(spacing=0)
+
+
+def test_missing_pcurves_fall_back_to_projection(monkeypatch):
+    """Imperfect STEP data may lack an edge's curve on a face: normals then come from projection."""
+    import OCP.BRepAdaptor
+
+    solid = syn._cut(syn._box(0, 0, 0, 4, 2, 1), syn._cylinder((2, 1, -1), 0.5, 3))
+    solid = syn._fillet(solid, syn._lines_along(solid, 2)[:1], 0.3)  # tangent edges to tell apart
+    ref = shape_from_brep(solid, seed=0, options=OPTS)
+
+    def no_pcurve(*args):
+        raise RuntimeError("no pcurve")
+
+    monkeypatch.setattr(OCP.BRepAdaptor, "BRepAdaptor_Curve2d", no_pcurve)
+    got = shape_from_brep(solid, seed=0, options=OPTS)
+    assert got.kinds == ref.kinds and sorted(ref.kinds) == ["arc"] * 2 + ["circle"] * 2 + ["line"] * 11

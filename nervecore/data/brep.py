@@ -197,17 +197,44 @@ def _face_normals(edge, face, params: np.ndarray) -> List[Optional[np.ndarray]]:
     from OCP.TopAbs import TopAbs_REVERSED
 
     surface = BRepAdaptor_Surface(face, True)
-    pcurve = BRepAdaptor_Curve2d(edge, face)
     flip = -1.0 if face.Orientation() == TopAbs_REVERSED else 1.0
+    try:
+        pcurve = BRepAdaptor_Curve2d(edge, face)
+        uvs = [pcurve.Value(float(t)).Coord() for t in params]
+    except Exception:  # no curve on this face (imperfect STEP data): project the 3D points
+        uvs = _project_uv(edge, face, params)
     out: List[Optional[np.ndarray]] = []
-    for t in params:
-        uv = pcurve.Value(float(t))
-        props = BRepLProp_SLProps(surface, uv.X(), uv.Y(), 1, 1e-9)
+    for uv in uvs:
+        if uv is None:
+            out.append(None)
+            continue
+        props = BRepLProp_SLProps(surface, uv[0], uv[1], 1, 1e-9)
         if not props.IsNormalDefined():
             out.append(None)
             continue
         n = props.Normal()
         out.append(flip * np.array([n.X(), n.Y(), n.Z()]))
+    return out
+
+
+def _project_uv(edge, face, params: np.ndarray) -> List[Optional[Tuple[float, float]]]:
+    """Surface parameters of the edge's points, by projection (None where it fails)."""
+    from OCP.BRep import BRep_Tool
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.GeomAPI import GeomAPI_ProjectPointOnSurf
+    from OCP.TopLoc import TopLoc_Location
+
+    curve = BRepAdaptor_Curve(edge)
+    loc = TopLoc_Location()
+    surf = BRep_Tool.Surface_s(face, loc)
+    inverse = loc.Transformation().Inverted()
+    out: List[Optional[Tuple[float, float]]] = []
+    for t in params:
+        try:
+            proj = GeomAPI_ProjectPointOnSurf(curve.Value(float(t)).Transformed(inverse), surf)
+            out.append(proj.LowerDistanceParameters() if proj.NbPoints() > 0 else None)
+        except Exception:
+            out.append(None)
     return out
 
 
