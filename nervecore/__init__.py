@@ -10,23 +10,29 @@ imported only when asked for by name.
 """
 
 from . import metrics
+from .curves import Curve
 from .encode import encode
+from .extract import extract_curves
 from .grid import NerveGrid
 from .model import Model, create_model, load_model
 from .pwl import PWL, to_pwl
+from .refine import refine
 from .transform import Normalization, normalization_for
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Curve",
     "Model",
     "NerveGrid",
     "Normalization",
     "PWL",
     "create_model",
     "encode",
+    "extract_curves",
     "load_model",
     "metrics",
     "normalization_for",
+    "refine",
     "to_pwl",
 ]
