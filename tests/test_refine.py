@@ -1,0 +1,237 @@
+"""refine: each step on hand-made graphs, and fuzzing - never raises, never hangs, always
+returns a simple graph without isolated vertices."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nervecore import PWL, refine
+from nervecore.refine import (
+    DEFAULTS,
+    bridge,
+    clean,
+    close_ends,
+    collapse_small_cycles,
+    merge_multipaths,
+    reconnect,
+    remove_spurs,
+)
+
+R = 64
+L = 2.0 / R
+
+
+def chain(points, closed=False, offset=0):
+    n = len(points)
+    e = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1) + offset
+    if closed:
+        e = np.concatenate([e, [[n - 1 + offset, offset]]])
+    return np.asarray(points, dtype=float), e
+
+
+def line_pts(a, b, step=L):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = max(2, int(round(np.linalg.norm(b - a) / step)) + 1)
+    return a + np.linspace(0, 1, n)[:, None] * (b - a)
+
+
+def graph(*parts):
+    vs, es, off = [], [], 0
+    for pts, closed in parts:
+        v, e = chain(pts, closed, off)
+        vs.append(v)
+        es.append(e)
+        off += len(v)
+    return PWL(np.concatenate(vs), np.concatenate(es))
+
+
+def edge_set(g):
+    return {tuple(sorted(map(tuple, g.vertices[list(e)].round(9).tolist()))) for e in g.edges}
+
+
+def is_simple_and_compact(g):
+    e = np.sort(g.edges, axis=1)
+    assert np.all(e[:, 0] != e[:, 1]), "self-loop left"
+    assert len(np.unique(e, axis=0)) == len(e), "duplicate edge left"
+    assert np.all(g.degrees() > 0), "isolated vertex left"
+
+
+# ---------------------------------------------------------------------- fuzzing
+@st.composite
+def random_graphs(draw):
+    """Multigraphs with isolated and coincident vertices, duplicate edges, self-loops."""
+    n = draw(st.integers(0, 60))
+    rng = np.random.default_rng(draw(st.integers(0, 2**31)))
+    spread = draw(st.sampled_from([L, 4 * L, 0.3, 1.0]))  # from dense tangles to sparse
+    v = rng.uniform(-spread, spread, (n, 3))
+    if n > 2 and draw(st.booleans()):
+        v[rng.integers(0, n, n // 3)] = v[0]  # coincident vertices
+    if n and draw(st.booleans()):
+        v = np.round(v / L) * L  # on grid planes: exact ties in distances and angles
+    m = draw(st.integers(0, 3 * n)) if n else 0
+    e = rng.integers(0, n, (m, 2)) if n else np.zeros((0, 2), int)
+    return PWL(v, e)
+
+
+@given(random_graphs(), st.sampled_from([8, 32, 64]), st.booleans())
+def test_refine_never_raises_on_random_graphs(g, r, brep):
+    out = refine(g, r, brep=brep)
+    assert isinstance(out, PWL)
+    is_simple_and_compact(out)
+    assert np.all(np.isfinite(out.vertices))
+
+
+@given(random_graphs())
+@settings(max_examples=30)
+def test_every_step_accepts_any_simple_graph(g):
+    g = clean(g, R)
+    for step in (collapse_small_cycles, reconnect, bridge, close_ends, remove_spurs, merge_multipaths):
+        out = step(g, R)
+        assert isinstance(out, PWL)
+        assert out.num_vertices >= 0
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PWL.empty(),
+        lambda: PWL(np.zeros((5, 3)), np.zeros((0, 2), int)),  # isolated, coincident
+        lambda: PWL(np.eye(3), [[0, 0], [1, 1]]),  # self-loops only
+        lambda: PWL(np.eye(3), [[0, 1], [1, 0], [0, 1]]),  # duplicate edges
+        lambda: PWL(np.eye(4) [:, :3] * L, [[a, b] for a in range(4) for b in range(a + 1, 4)]),  # K4
+        lambda: PWL(np.random.default_rng(0).uniform(-L, L, (40, 3)),
+                    [[a, b] for a in range(40) for b in range(a + 1, 40)]),  # K40 tangle in a cube
+    ],
+)
+def test_degenerate_graphs(make):
+    out = refine(make(), R)
+    is_simple_and_compact(out)
+
+
+def test_long_chain_and_many_components_are_fast_enough():
+    # 20000-vertex chain and 500 small components: must finish (loops are bounded)
+    t = np.linspace(0, 10 * np.pi, 20000)  # 5 turns, pitch 0.36: well resolved
+    big = np.stack([0.5 * np.cos(t), 0.5 * np.sin(t), np.linspace(-0.9, 0.9, len(t))], axis=1)
+    g = graph((big, False))
+    out = refine(g, R)
+    assert out.num_edges == g.num_edges
+    rng = np.random.default_rng(1)
+    parts = [(line_pts(c, c + rng.normal(size=3) * 0.05), False) for c in rng.uniform(-0.9, 0.9, (500, 3))]
+    out = refine(graph(*parts), R, brep=False)
+    is_simple_and_compact(out)
+
+
+# ---------------------------------------------------------------------- steps
+def test_clean_curves_are_left_alone():
+    square = np.concatenate([line_pts([0, 0, 0], [0.5, 0, 0])[:-1], line_pts([0.5, 0, 0], [0.5, 0.5, 0])[:-1],
+                             line_pts([0.5, 0.5, 0], [0, 0.5, 0])[:-1], line_pts([0, 0.5, 0], [0, 0, 0])[:-1]])
+    t = np.linspace(0, 2 * np.pi, 60)[:-1]
+    circle = np.stack([0.3 * np.cos(t), 0.3 * np.sin(t), 0.5 + 0 * t], axis=1)
+    g = graph((square, True), (circle, True))
+    out = refine(g, R)
+    assert edge_set(out) == edge_set(g)
+
+
+def test_clean_merges_coincident_vertices_and_drops_loops():
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0], [5, 5, 5.0]]) * L
+    g = PWL(v, [[0, 1], [2, 3], [3, 3], [0, 1], [1, 0]])
+    out = clean(g, R)
+    assert out.num_vertices == 3 and out.num_edges == 2
+
+
+def test_reconnect_joins_collinear_gap_only():
+    a = line_pts([0, 0, 0], [0.3, 0, 0])
+    b = line_pts([0.3 + 2.5 * L, 0, 0], [0.6, 0, 0])
+    g = graph((a, False), (b, False))
+    out = reconnect(g, R)
+    assert out.num_edges == g.num_edges + 1 and out.num_components == 1
+    far = graph((a, False), (line_pts([0.3 + 4.5 * L, 0, 0], [0.6, 0, 0]), False))
+    assert reconnect(far, R).num_edges == far.num_edges  # beyond delta_r = 4 l
+    side = graph((a, False), (line_pts([0.3 + L, 2 * L, 0], [0.3 + L, 0.3, 0]), False))
+    assert reconnect(side, R).num_edges == side.num_edges  # perpendicular: tangents disagree
+
+
+def test_remove_spurs_respects_n_p():
+    main = line_pts([0, 0, 0], [0.5, 0, 0])
+    mid = len(main) // 2
+    for n_spur, removed in ((2, True), (4, True), (5, False)):
+        spur = main[mid] + np.arange(1, n_spur)[:, None] * np.array([0, L, 0])
+        v = np.concatenate([main, spur])
+        e = np.concatenate([chain(main)[1], [[mid, len(main)]], chain(spur, offset=len(main))[1]])
+        out = remove_spurs(PWL(v, e), R, n_p=5)
+        assert (out.num_vertices == len(main)) == removed, n_spur
+
+
+def test_brep_removes_long_protruding_paths_but_keeps_lone_curves():
+    main = line_pts([0, 0, 0], [0.5, 0, 0])
+    mid = len(main) // 2
+    spur = main[mid] + np.arange(1, 12)[:, None] * np.array([0, L, 0])
+    v = np.concatenate([main, spur])
+    e = np.concatenate([chain(main)[1], [[mid, len(main)]], chain(spur, offset=len(main))[1]])
+    g = PWL(v, e)
+    # main's own ends are free too: with brep every protruding path goes
+    out = remove_spurs(g, R, brep=True)
+    assert out.num_edges == 0
+    assert remove_spurs(g, R, brep=False).num_edges == g.num_edges
+    lone = graph((main, False))
+    assert refine(lone, R).num_edges == lone.num_edges  # an isolated open curve stays
+
+
+def test_multipaths_keep_the_shortest_close_path():
+    a, b = np.array([0.0, 0, 0]), np.array([0.3, 0, 0])
+    straight = line_pts(a, b)
+    detour = straight.copy()
+    detour[1:-1, 1] += 0.8 * L
+    stubs = [line_pts(a, a - [0, 0.2, 0]), line_pts(a, a - [0, 0, 0.2]), line_pts(b, b + [0, 0.2, 0]),
+             line_pts(b, b + [0, 0, 0.2])]
+    g = clean(graph((straight, False), (detour, False), *[(s, False) for s in stubs]), R, merge_tol=1e-3)
+    out = merge_multipaths(g, R)
+    assert out.num_edges == g.num_edges - (len(detour) - 1)
+    # two semicircles between the same junctions are far apart: both stay
+    t = np.linspace(0, np.pi, 30)
+    up = np.stack([0.15 + 0.15 * np.cos(t), 0.15 * np.sin(t), 0 * t], axis=1)[::-1]
+    down = up * [1, -1, 1]
+    g2 = clean(graph((up, False), (down, False), *[(s, False) for s in stubs]), R, merge_tol=1e-3)
+    assert merge_multipaths(g2, R).num_edges == g2.num_edges
+
+
+def test_square_around_a_junction_collapses():
+    c = np.array([0.1, 0.1, 0.1])
+    sq = c + np.array([[0, 0, 0], [L, 0, 0], [L, L, 0], [0, L, 0]])
+    arms = [line_pts(sq[0], sq[0] - [0.2, 0, 0]), line_pts(sq[1], sq[1] + [0, -0.2, 0]), line_pts(sq[2], sq[2] + [0.2, 0, 0])]
+    g = clean(graph((sq, True), *[(a, False) for a in arms]), R, merge_tol=1e-3)
+    out = collapse_small_cycles(g, R)
+    assert nx.cycle_basis(nx.Graph(out.edges.tolist())) == []
+    assert np.bincount(out.degrees()).tolist()[3] == 1  # one junction where the square was
+
+
+def test_lost_corner_is_rebuilt():
+    a = line_pts([0, 0, 0], [0.3 - 1.5 * L, 0, 0])
+    b = line_pts([0.3, 1.5 * L, 0], [0.3, 0.3, 0])
+    out = bridge(graph((a, False), (b, False)), R)
+    assert out.num_components == 1 and out.num_vertices == len(a) + len(b) + 1
+    assert np.min(np.linalg.norm(out.vertices - [0.3, 0, 0], axis=1)) < 0.5 * L
+
+
+def test_lost_t_junction_is_rebuilt():
+    bar = line_pts([0, 0, 0], [0.4, 0, 0])
+    stem = line_pts([0.2, 2.5 * L, 0], [0.2, 0.3, 0])
+    out = bridge(graph((bar, False), (stem, False)), R)
+    assert out.num_components == 1 and out.degrees().max() == 3
+    # with brep the free ends of the bar and stem make every path protruding: all removed
+    assert refine(graph((bar, False), (stem, False)), R, brep=False).degrees().max() == 3
+
+
+def test_options_are_checked():
+    g = graph((line_pts([0, 0, 0], [0.3, 0, 0]), False))
+    with pytest.raises(ValueError, match="unknown refine option"):
+        refine(g, R, delta=3)
+    with pytest.raises(ValueError, match="resolution"):
+        refine(g, 0)
+    with pytest.raises(TypeError):
+        refine(g.vertices, R)
+    assert set(DEFAULTS) >= {"delta_r", "n_p", "delta_p", "brep", "consistency"}
