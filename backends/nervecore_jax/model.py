@@ -7,7 +7,9 @@ power of two, at least 256: at most 25 % padding, four compilations per octave o
 sizes); padded points get zero features and cube index ``r^3``, which the pooling drops, so
 they change nothing. Cube lists (M_o, M_e) are padded to :func:`cube_bucket` (a power of two,
 at least 64, at most r^3) with index ``r^3`` (a zero feature row) and loss weight 0. The
-decoders are cheap next to the encoder, so their coarser buckets cost little.
+decoders are cheap next to the encoder, so their coarser buckets cost little; the training
+step decodes occupancy on all r^3 cubes with weight M_o, so it compiles once per (point
+bucket, M_e bucket).
 
 The compiled functions are module-level, keyed by the network's configuration and the bucket
 sizes, so every model of one configuration shares them. :func:`trace_counts` says how often
@@ -188,8 +190,10 @@ class JaxModel(Model):
         """Padded arrays of one training shape (see :func:`nervecore_jax.network.losses`)."""
         r = inputs.resolution
         features, cube, inverse_count = _point_arrays(inputs)
-        flat_o = np.flatnonzero(inputs.mask_o)
-        idx_o, _, w_o = _cube_list(flat_o, r)
+        # Occupancy is decoded on every cube with weight M_o: one compilation per (point bucket,
+        # M_e bucket) instead of per (point, M_o, M_e) bucket triple, for a small dense decoder.
+        idx_o = np.arange(r**3, dtype=np.int32)
+        w_o = np.asarray(inputs.mask_o, dtype=np.float32).reshape(-1)
         flat_e = np.flatnonzero(_check_mask(targets.mask_e, r, "targets.mask_e"))
         idx_e, lower_e, w_e = _cube_list(flat_e, r)
         occ = np.asarray(targets.occupancy, dtype=np.float32).reshape(-1)
@@ -201,7 +205,7 @@ class JaxModel(Model):
             "inverse_count": inverse_count,
             "idx_o": idx_o,
             "w_o": w_o,
-            "gt_occ": _pad(occ[flat_o], len(idx_o), 0.0),
+            "gt_occ": occ,
             "idx_e": idx_e,
             "lower_e": lower_e,
             "w_e": w_e,
