@@ -49,6 +49,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="validation shapes (.npz with points and curves): a directory, 'auto' = the ABC dev set "
                         "if present, 'none' = no validation")
     p.add_argument("--val-limit", type=int, default=None, help="validate on the first N shapes only")
+    p.add_argument("--augment", choices=("none", "scan"), default="none",
+                   help="scan: every epoch, each shape keeps 4096-32768 random points and half get noise up to "
+                        "l/2 (the paper's stress tests; incompatible with --cache)")
     p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -173,7 +176,14 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
     data = Path(args.data)
-    dataset = Dataset(data, resolution=None)
+    augment = None
+    if args.augment == "scan" and args.cache:
+        raise UsageError("--augment scan draws new points every epoch; it cannot be combined with --cache")
+    if args.augment == "scan":
+        from nervecore.data import ScanVariation
+
+        augment = ScanVariation(resolution=args.resolution or 32)
+    dataset = Dataset(data, resolution=None, augment=augment, seed=args.seed)
     if len(dataset) == 0:
         raise UsageError(f"--data {data}: no training shapes (*.npz) found")
 
@@ -208,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         _write_json(cfg_path, {
             "backend": args.backend, "seed": args.seed, "data": str(data), "shapes": len(dataset),
+            "augment": args.augment,
             "validation": str(val_dir) if val_dir else None, "model": model.config.to_dict(),
         })
     val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
@@ -219,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
     samples = _Cached(dataset, model, cache) if cache is not None else dataset
     while model.epochs_trained < args.epochs:
         epoch = model.epochs_trained + 1
+        dataset.set_epoch(epoch)  # new, reproducible scan variations every epoch
         bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet)
         parts: List[Dict[str, float]] = []
 

@@ -122,6 +122,35 @@ class Normalize:
 
 
 @dataclass(frozen=True)
+class ScanVariation:
+    """Training-time variation of scans: keep a random number of points, log-uniform in
+    [``min_points``, ``max_points``], then add Gaussian noise with sigma uniform in
+    [0, ``max_noise``] cube edges (``noise_probability`` of the time), so one network sees the
+    densities and noise levels of the paper's stress tests (4096-32768 points, l/4, l/2)."""
+
+    min_points: int = 4096
+    max_points: int = 32768
+    max_noise: float = 0.5
+    noise_probability: float = 0.5
+    resolution: int = 32
+
+    def __post_init__(self) -> None:
+        if not 1 <= int(self.min_points) <= int(self.max_points):
+            raise ValueError(f"need 1 <= min_points <= max_points, got {self.min_points}, {self.max_points}")
+        if not (self.max_noise >= 0 and 0 <= self.noise_probability <= 1):
+            raise ValueError("max_noise must be >= 0 and noise_probability in [0, 1]")
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        lo, hi = np.log(int(self.min_points)), np.log(int(self.max_points))
+        n = min(int(round(np.exp(rng.uniform(lo, hi)))), shape.num_points)
+        if n < shape.num_points:
+            shape = Resample(n)(shape, rng)
+        if self.max_noise > 0 and rng.random() < self.noise_probability:
+            shape = Noise(float(rng.uniform(0.0, self.max_noise)), self.resolution)(shape, rng)
+        return shape
+
+
+@dataclass(frozen=True)
 class Compose:
     """Apply steps in order with one generator."""
 
