@@ -44,6 +44,11 @@ FIT_DEFAULTS = {
     # A primitive piece of a tangent-continuous chain needs this many vertices (shorter ones
     # mean the chain is freeform and becomes one B-spline).
     "min_piece": 4,
+    # Joints between the line / arc pieces of a corner-free chain must be tangent-continuous
+    # (fillets, slots) within this angle, a third of the corner angle; a chain whose pieces
+    # meet at kinks is a freeform curve cut into primitives by the greedy fit, and becomes
+    # one B-spline instead.
+    "smooth_angle": 15.0,
     "degree": 2,  # B-spline degree (the paper's "order 3")
     # False: one curve per path (line / circle / arc / B-spline), no primitive splitting -
     # the plain path search of the paper, kept as a baseline.
@@ -463,7 +468,64 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
                 break
     if "line" not in kinds and len(kinds) > 1:
         return None  # tangent-continuous arcs of different radii and no line: freeform
+    _move_tangent_cuts(pts, cuts, kinds)
     return cuts
+
+
+def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
+    """Centre of the free least-squares circle (PCA plane, Kasa fit) of an arc's points."""
+    if len(pts) < 3:
+        return None
+    c0 = pts.mean(axis=0)
+    Q = pts - c0
+    w, vec = np.linalg.eigh(Q.T @ Q)
+    e1, e2 = vec[:, 2], vec[:, 1]
+    x, y = Q @ e1, Q @ e2
+    A = np.stack([x, y, np.ones_like(x)], axis=1)
+    try:
+        sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(sol)):
+        return None
+    return c0 - 0.5 * sol[0] * e1 - 0.5 * sol[1] * e2
+
+
+def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str]) -> None:
+    """Move each line/arc cut to the tangent point (in place).
+
+    Greedy growth lets an arc run a few vertices into the next line (and the other way), so
+    the cut lands past the true joint. Where a line meets an arc tangentially, the joint is
+    the foot of the perpendicular from the arc's centre onto the line: fit the line to the
+    half of its piece away from the joint and the circle to the middle of the arc piece, and
+    cut at the vertex nearest that foot (staying inside both pieces).
+    """
+    for i in range(1, len(cuts) - 1):
+        ka, kb = kinds[i - 1], kinds[i]
+        if {ka, kb} != {"line", "arc"}:
+            continue
+        a, c, b = cuts[i - 1], cuts[i], cuts[i + 1]
+        line_rng, arc_rng = ((a, c), (c, b)) if ka == "line" else ((c, b), (a, c))
+        lp = pts[line_rng[0] : line_rng[1] + 1]
+        ap = pts[arc_rng[0] : arc_rng[1] + 1]
+        if len(lp) < 4 or len(ap) < 5:
+            continue
+        half = len(lp) // 2
+        core = lp[:half + 1] if ka == "line" else lp[half:]  # the end away from the joint
+        q = len(ap) // 5
+        centre = _centre_2d_fit(ap[q : len(ap) - q])
+        if centre is None or len(core) < 2:
+            continue
+        p0 = core.mean(axis=0)
+        _, _, vt = np.linalg.svd(core - p0, full_matrices=False)
+        d = vt[0]
+        foot = p0 + ((centre - p0) @ d) * d
+        lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
+        if hi < lo:
+            continue
+        cand = np.arange(lo, hi + 1)
+        k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
+        cuts[i] = k
 
 
 def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Piece]:
@@ -476,12 +538,45 @@ def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> Li
     return out
 
 
+def _end_tangents(fit: _Fit) -> Tuple[np.ndarray, np.ndarray]:
+    """Unit tangents (travel direction) at the start and the end of a line or arc fit."""
+    kind, p, _ = fit
+    if kind == "line":
+        d = _unit(np.asarray(p["end"], dtype=np.float64) - p["start"])
+        return d, d
+    if kind == "arc":
+        x, n = p["x_axis"], p["normal"]
+        y = _cross(n, x)
+        t1 = p["angles"][1]
+        s = 1.0 if t1 >= 0 else -1.0
+        return s * y, s * (-np.sin(t1) * x + np.cos(t1) * y)
+    return np.zeros(3), np.zeros(3)
+
+
+def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
+    """Whether consecutive pieces meet tangent-continuously (see ``smooth_angle``); two lines
+    meeting without a corner between them are never smooth (they would be one line)."""
+    cos_lim = np.cos(np.radians(o["smooth_angle"]))
+    pairs = list(zip(pieces[:-1], pieces[1:]))
+    if closed and len(pieces) > 1:
+        pairs.append((pieces[-1], pieces[0]))
+    for (fa, _), (fb, _) in pairs:
+        if fa[0] == "line" and fb[0] == "line":
+            return False
+        if float(_end_tangents(fa)[1] @ _end_tangents(fb)[0]) < cos_lim:
+            return False
+    return True
+
+
 def _chain_pieces(pts: np.ndarray, o: dict, l: float) -> List[Piece]:
-    """Pieces of a corner-free open chain: one primitive, a line/arc sequence, or a B-spline."""
+    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
+    B-spline."""
     cuts = _segment_cuts(pts, o, l)
-    if cuts is None:
-        return [(_spline_fit(pts, False, o["degree"]), pts)]
-    return _pieces_from_cuts(pts, cuts, o, l)
+    if cuts is not None:
+        pieces = _pieces_from_cuts(pts, cuts, o, l)
+        if len(pieces) == 1 or _smooth(pieces, o, False):
+            return pieces
+    return [(_spline_fit(pts, False, o["degree"]), pts)]
 
 
 def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Piece]:
@@ -516,7 +611,9 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
                 rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
                 cuts2 = _segment_cuts(rot, o, l)
                 if cuts2 is not None and len(cuts2) > 2:
-                    return _pieces_from_cuts(rot, cuts2, o, l)
+                    pieces = _pieces_from_cuts(rot, cuts2, o, l)
+                    if _smooth(pieces, o, True):
+                        return pieces
             return [(_spline_fit(pts, True, o["degree"]), pts)]
         start = int(corners[0])
         pts = np.concatenate([q[start:], q[:start], q[start : start + 1]])

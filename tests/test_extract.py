@@ -1,0 +1,174 @@
+"""extract_curves: primitives and splitting on hand-made graphs, shared junction points,
+accuracy on encoded curves, and fuzzing (never raises on any graph)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import nervecore
+from nervecore import PWL, extract_curves, refine
+from nervecore.fitting import corner_indices, fit_arc, fit_bspline, fit_circle, fit_line
+
+from .strategies import circles, helices, polylines
+from .test_refine import L, R, graph, line_pts, random_graphs
+
+
+def arc_pts(c, r, t0, t1, step=L):
+    n = max(3, int(abs(t1 - t0) * r / step) + 1)
+    t = np.linspace(t0, t1, n)
+    return np.stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t), np.full(n, c[2])], axis=1)
+
+
+def kinds(curves):
+    return sorted(c.kind for c in curves)
+
+
+# ---------------------------------------------------------------------- primitives
+def test_single_primitives():
+    assert kinds(extract_curves(graph((line_pts([0, 0, 0], [0.5, 0.2, 0.1]), False)), R)) == ["line"]
+    circ = arc_pts([0, 0, 0], 0.3, 0, 2 * np.pi)[:-1]
+    (c,) = extract_curves(graph((circ, True)), R)
+    assert c.kind == "circle" and c.params["radius"] == pytest.approx(0.3, rel=1e-3)
+    (a,) = extract_curves(graph((arc_pts([0, 0, 0], 0.3, 0, 2.0), False)), R)
+    assert a.kind == "arc" and a.params["radius"] == pytest.approx(0.3, rel=1e-3)
+
+
+def test_square_splits_at_its_corners_sharing_them_exactly():
+    corners = np.array([[0, 0, 0], [0.5, 0, 0], [0.5, 0.5, 0], [0, 0.5, 0.0]])
+    pts = np.concatenate([line_pts(corners[i], corners[(i + 1) % 4])[:-1] for i in range(4)])
+    cs = extract_curves(graph((pts, True)), R)
+    assert kinds(cs) == ["line"] * 4
+    ends = np.concatenate([[c.start, c.end] for c in cs])
+    for p in corners:
+        assert np.sum(np.all(ends == p, axis=1)) == 2  # each corner ends exactly two lines
+
+
+def test_slot_is_line_arc_line_arc():
+    rad, length = 0.15, 0.4
+    top = line_pts([0, -rad, 0], [length, -rad, 0])[:-1]
+    right = arc_pts([length, 0, 0], rad, -np.pi / 2, np.pi / 2)[:-1]
+    bottom = line_pts([length, rad, 0], [0, rad, 0])[:-1]
+    left = arc_pts([0, 0, 0], rad, np.pi / 2, 3 * np.pi / 2)[:-1]
+    cs = extract_curves(graph((np.concatenate([top, right, bottom, left]), True)), R)
+    assert kinds(cs) == ["arc", "arc", "line", "line"]
+    for c in cs:
+        if c.kind == "arc":
+            assert c.params["radius"] == pytest.approx(rad, rel=0.05)
+        else:
+            assert c.length == pytest.approx(length, abs=3 * L)
+
+
+def test_line_through_t_junction_is_one_curve():
+    bar = line_pts([0, 0, 0], [0.4, 0, 0])
+    mid = len(bar) // 2
+    stem = line_pts(bar[mid], bar[mid] + [0, 0.3, 0])
+    v = np.concatenate([bar, stem[1:]])
+    n = len(bar)
+    e = [[i, i + 1] for i in range(n - 1)] + [[mid, n]] + [[n + i, n + i + 1] for i in range(len(stem) - 2)]
+    cs = extract_curves(PWL(v, e), R)
+    assert kinds(cs) == ["line", "line"]
+    assert max(c.length for c in cs) == pytest.approx(0.4)
+    stem_curve = min(cs, key=lambda c: c.length)
+    assert np.array_equal(stem_curve.start, bar[mid]) or np.array_equal(stem_curve.end, bar[mid])
+    assert kinds(extract_curves(PWL(v, e), R, merge_junctions=False)) == ["line"] * 3
+
+
+def test_circle_through_spoke_junctions_is_one_circle():
+    ring = arc_pts([0, 0, 0], 0.3, 0, 2 * np.pi)[:-1]
+    n = len(ring)
+    v, e = [ring], [[i, (i + 1) % n] for i in range(n)]
+    off = n
+    for k in range(0, n, n // 4)[:4]:
+        spoke = line_pts(ring[k], ring[k] * 1.8)[1:]
+        v.append(spoke)
+        e += [[k, off]] + [[off + i, off + i + 1] for i in range(len(spoke) - 1)]
+        off += len(spoke)
+    cs = extract_curves(PWL(np.concatenate(v), e), R)
+    assert kinds(cs) == ["circle"] + ["line"] * 4
+
+
+def test_freeform_chain_becomes_a_bspline_with_exact_ends():
+    t = np.linspace(0, 1, 80)
+    pts = np.stack([t, 0.2 * np.sin(2 * np.pi * t) * t, 0.1 * t**2], axis=1)  # bends of radius >= 4 l
+    (c,) = extract_curves(graph((pts, False)), R)
+    assert c.kind == "bspline" and c.params["degree"] == 2
+    assert np.array_equal(c.start, pts[0]) and np.array_equal(c.end, pts[-1])
+    d = np.linalg.norm(c.sample(2000)[:, None] - pts[None], axis=2).min(axis=0)
+    assert d.max() < 0.5 * L
+
+
+def test_fitters_hold_ends_and_reject_degenerate_input():
+    rng = np.random.default_rng(3)
+    pts = np.cumsum(rng.normal(size=(30, 3)), axis=0)
+    for fit in (fit_line, fit_arc):
+        c, res = fit(pts)
+        if c is not None:
+            assert np.allclose(c.start, pts[0]) and np.allclose(c.end, pts[-1])
+    assert fit_arc(np.zeros((5, 3)))[0] is None
+    assert fit_circle(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 0.0]]))[0] is None
+    b = fit_bspline(np.array([[0, 0, 0], [1, 0, 0.0]]))
+    assert b.kind == "line"
+    b = fit_bspline(np.repeat([[1.0, 2, 3]], 6, axis=0))
+    assert np.all(np.isfinite(b.sample(5)))
+
+
+def test_corners_of_a_zigzag():
+    pts = np.concatenate([line_pts([0, 0, 0], [0.2, 0.2, 0])[:-1], line_pts([0.2, 0.2, 0], [0.4, 0, 0])[:-1],
+                          line_pts([0.4, 0, 0], [0.6, 0.2, 0])])
+    idx = corner_indices(pts, False, 2 * L, 45.0)
+    assert np.allclose(pts[idx], [[0.2, 0.2, 0], [0.4, 0, 0]])
+
+
+# ---------------------------------------------------------------------- encoded curves
+@given(st.lists(st.one_of(circles(), helices(), polylines()), min_size=1, max_size=3))
+@settings(max_examples=25)
+def test_gt_grid_round_trip_is_close(curves):
+    grid = nervecore.encode(curves, resolution=R)
+    g = refine(nervecore.to_pwl(grid), R, brep=False)
+    cs = extract_curves(g, R)
+    if g.num_edges == 0:
+        return
+    assert cs
+    pred = np.concatenate([c.sample_spacing(0.25 * L) for c in cs])
+    # every curve point is near a graph vertex, and every vertex near a curve: within a cube
+    from scipy.spatial import cKDTree
+
+    assert cKDTree(g.vertices).query(pred)[0].max() < 2.0 * L
+    assert cKDTree(pred).query(g.vertices)[0].max() < 1.0 * L
+
+
+@given(random_graphs(), st.sampled_from([8, 64]))
+def test_extract_never_raises_on_random_graphs(g, r):
+    for pwl in (g, refine(g, r)):
+        for c in extract_curves(pwl, r):
+            assert c.kind in ("line", "circle", "arc", "bspline")
+            assert np.all(np.isfinite(c.sample(7)))
+
+
+def test_empty_and_bad_input():
+    assert extract_curves(PWL.empty(), R) == []
+    with pytest.raises(ValueError, match="unknown extract option"):
+        extract_curves(PWL.empty(), R, tolerance=1)
+    with pytest.raises(TypeError):
+        extract_curves([], R)
+
+
+# ---------------------------------------------------------------------- dev set
+@pytest.mark.slow
+def test_dev_set_postprocessing_scores(abc_dev_dir):
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("postprocess", Path(__file__).resolve().parents[1] / "benchmarks" / "postprocess.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    shapes = []
+    for f in sorted(abc_dev_dir.glob("*.npz")):
+        with np.load(f) as d:
+            shapes.append((f.stem, d["points"].astype(float), d["curves"].astype(float)))
+    rows = bench.run(shapes, 64, [0], repeats=1)
+    assert np.mean(rows[("clean", "refined")]["f1"]) > np.mean(rows[("clean", "baseline")]["f1"])
+    assert np.mean(rows[("corrupted", "refined")]["f1"]) > 0.75
