@@ -10,7 +10,8 @@ point decoders run on the GT occupied cubes (``M_e``, what a trained network pas
 split into input preparation and network time; ``worst`` runs them on every M_o cube (an
 untrained network's upper bound).
 A train step (forward, masked losses, backward, Adam) is timed on prepared inputs. Times are
-medians of wall-clock runs; the torch thread count is shown (the machine's cores are shared).
+medians of wall-clock runs, with the process CPU time (all threads) beside the main ones; the
+torch thread count is shown (on a shared machine, compare CPU times).
 """
 
 from __future__ import annotations
@@ -60,13 +61,16 @@ def synthetic_part(n: int, seed: int = 0) -> Shape:
     return Shape(points, curves)
 
 
-def median(fn, repeats: int) -> float:
-    times = []
+def median(fn, repeats: int) -> tuple:
+    """Median wall-clock and CPU (process, all threads) seconds of ``repeats`` calls; on a
+    shared machine CPU time is the steadier figure, wall time the one a user waits."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -87,8 +91,8 @@ def main() -> None:
         threads = f", torch threads {torch.get_num_threads()}"
     print(f"backend {args.backend}, resolution {args.resolution}, {args.points} points, "
           f"median of {args.repeats} (train: {args.train_repeats}){threads}")
-    print(f"{'width':>5} {'params':>9} {'predict s':>10} {'inputs s':>9} {'network s':>10} {'M_e':>5} "
-          f"{'worst s':>8} {'M_o':>5} {'train step s':>13}")
+    print(f"{'width':>5} {'params':>8} | {'predict s':>9} {'cpu s':>6} | {'inputs s':>8} {'network s':>9} {'M_e':>4} | "
+          f"{'worst s':>7} {'M_o':>5} | {'train step s':>12} {'cpu s':>6}")
     for width in args.widths:
         model = create_model(args.backend, resolution=args.resolution, width=width)
         params = sum(w.size for w in model.get_weights().values())
@@ -106,8 +110,9 @@ def main() -> None:
         t_net = median(lambda: model.predict_inputs(inputs, targets.mask_e), args.repeats)
         model._train_step(inputs, targets)  # warm-up
         t_train = median(lambda: model._train_step(inputs, targets), args.train_repeats)
-        print(f"{width:>5} {params:>9} {t_pred:>10.3f} {t_in:>9.3f} {t_net:>10.3f} {int(targets.mask_e.sum()):>5} "
-              f"{t_worst:>8.3f} {int(inputs.mask_o.sum()):>5} {t_train:>13.3f}", flush=True)
+        print(f"{width:>5} {params:>8} | {t_pred[0]:>9.3f} {t_pred[1]:>6.3f} | {t_in[0]:>8.3f} {t_net[0]:>9.3f} "
+              f"{int(targets.mask_e.sum()):>4} | {t_worst[0]:>7.3f} {int(inputs.mask_o.sum()):>5} | "
+              f"{t_train[0]:>12.3f} {t_train[1]:>6.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -574,7 +574,8 @@ class Model:
         shuffled per epoch with a generator seeded by (seed, epochs trained so far), so
         ``fit(s, 2)`` equals ``fit(s, 1); fit(s, 1)``. ``progress(step, total, losses)`` is
         called after every step (total is None when unknown). ``cache`` keeps the prepared
-        inputs in memory between epochs (kNN and GT encoding run once per shape).
+        inputs in memory between epochs (kNN and GT encoding run once per shape). A
+        ``samples.set_epoch(n)`` method, if any, is called before each epoch (n = epochs trained).
         """
         if isinstance(epochs, bool) or not isinstance(epochs, (int, np.integer)) or epochs < 0:
             raise ValueError(f"epochs must be a non-negative int, got {epochs!r}")
@@ -583,6 +584,8 @@ class Model:
         prepared: Dict[int, tuple] = {}
         history = []
         for _ in range(int(epochs)):
+            if hasattr(samples, "set_epoch"):  # e.g. nervecore.data.Dataset: per-epoch augmentation
+                samples.set_epoch(self.epochs_trained)
             order: Optional[np.ndarray] = None
             total = len(samples) if hasattr(samples, "__len__") else None
             if shuffle and total is not None and hasattr(samples, "__getitem__"):
