@@ -1,0 +1,111 @@
+"""CPU speed of the JAX backend per width: compile times, ``predict`` after compilation, a train step.
+
+    python benchmarks/jax_speed.py [--widths 32] [--resolution 32] [--points 32768]
+                                   [--repeats 5] [--compare-torch]
+
+Same protocol as ``benchmarks/model_speed.py`` (same synthetic part, whose cloud and curves it
+imports from there): ``predict`` is end to end (normalisation, kNN, pooling indices, masks,
+network, conversion to a NerveGrid) with the orientation / point decoders on the GT occupied
+cubes (what a trained network passes them), split into input preparation and network time;
+``worst`` decodes every M_o cube. ``compile`` is the first call minus the median of the later
+ones (tracing + XLA compilation for that configuration and bucket sizes), for predict (all
+three jit functions) and for the train step. ``--compare-torch`` times the torch backend's
+predict and train step in the same process, so both columns see the same (shared) machine.
+Times are medians of wall-clock runs; ``CPU s`` is the median process CPU time of predict
+(all threads; steadier than wall time on a shared machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from model_speed import synthetic_part  # noqa: E402
+
+from nervecore.model import ModelConfig, create_model, outputs_to_grid, prepare_inputs  # noqa: E402
+
+
+def median(fn, repeats: int) -> float:
+    """Median wall-clock seconds of ``repeats`` calls."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def median_cpu(fn, repeats: int) -> float:
+    """Median process CPU seconds (all threads) of ``repeats`` calls: steadier on a shared machine."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times))
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--widths", type=int, nargs="+", default=[ModelConfig().width])
+    ap.add_argument("--resolution", type=int, default=32)
+    ap.add_argument("--points", type=int, default=32768)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--train-repeats", type=int, default=3)
+    ap.add_argument("--compare-torch", action="store_true")
+    args = ap.parse_args()
+
+    shape = synthetic_part(args.points)
+    import jax
+
+    jax.block_until_ready(jax.numpy.ones(3) + 1)  # backend start-up, not part of any compile time
+    print(f"JAX {jax.__version__} on {jax.devices()[0].platform}, resolution {args.resolution}, {args.points} points, "
+          f"median of {args.repeats} (train: {args.train_repeats}), default width {ModelConfig().width}")
+    head = (f"{'width':>5} {'compile s':>9} {'predict s':>9} {'CPU s':>6} {'inputs s':>8} {'network s':>9} {'M_e':>5} {'worst s':>7} "
+            f"{'M_o':>5} {'train compile s':>15} {'train step s':>12}")
+    if args.compare_torch:
+        head += f" {'torch predict s':>15} {'torch train s':>13}"
+    print(head)
+    for width in args.widths:
+        model = create_model("jax", resolution=args.resolution, width=width)
+        inputs, targets = model.prepare(shape)
+        threshold = model.config.threshold
+
+        def predict(m, mask_e):
+            x = prepare_inputs(shape.points, m.config)
+            return outputs_to_grid(m.predict_inputs(x, mask_e), x, threshold)
+
+        cold = timed(lambda: predict(model, targets.mask_e))
+        t_pred = median(lambda: predict(model, targets.mask_e), args.repeats)
+        c_pred = median_cpu(lambda: predict(model, targets.mask_e), args.repeats)
+        predict(model, inputs.mask_o)  # compiles the decoders for the M_o bucket
+        t_worst = median(lambda: predict(model, inputs.mask_o), args.repeats)
+        t_in = median(lambda: prepare_inputs(shape.points, model.config), args.repeats)
+        t_net = median(lambda: model.predict_inputs(inputs, targets.mask_e), args.repeats)
+        cold_train = timed(lambda: model._train_step(inputs, targets))
+        t_train = median(lambda: model._train_step(inputs, targets), args.train_repeats)
+        row = (f"{width:>5} {cold - t_pred:>9.2f} {t_pred:>9.3f} {c_pred:>6.3f} {t_in:>8.3f} {t_net:>9.3f} {int(targets.mask_e.sum()):>5} "
+               f"{t_worst:>7.3f} {int(inputs.mask_o.sum()):>5} {cold_train - t_train:>15.2f} {t_train:>12.3f}")
+        if args.compare_torch:
+            tm = create_model("torch", resolution=args.resolution, width=width)
+            predict(tm, targets.mask_e)
+            tp = median(lambda: predict(tm, targets.mask_e), args.repeats)
+            tm._train_step(inputs, targets)
+            tt = median(lambda: tm._train_step(inputs, targets), args.train_repeats)
+            row += f" {tp:>15.3f} {tt:>13.3f}"
+        print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()
