@@ -70,10 +70,13 @@ def run(args: argparse.Namespace) -> int:
 
     import nervecore
     from nervecore.data import read_points
+    from nervecore.pipeline import extract
 
     t0 = time.perf_counter()
     if not args.input.is_file():
         raise FileNotFoundError(f"{args.input}: no such file")
+    if args.output is not None and _same_file(args.input, args.output):
+        raise UsageError(f"refusing to overwrite the input {args.input}: choose another --output")
     out, fmt = output_path(args.input, args.output, args.format)
     for target in [out] + ([args.plot] if args.plot else []):
         if _same_file(args.input, target):
@@ -89,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             f"the weights are for resolution {model.resolution}, not --resolution {args.resolution}; "
             "pass weights trained at that resolution"
         )
-    result = nervecore.extract(points, model=model)
+    result = extract(points, model=model)
     result.save(out)
     if args.plot:
         result.plot(args.plot, points=points, title=args.input.name)
