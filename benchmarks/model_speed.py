@@ -1,7 +1,7 @@
 """CPU speed of the NerVE network per width: ``predict`` of one cloud and one training step.
 
-    python benchmarks/model_speed.py [--backend torch] [--widths 16 24 32 48 64 128]
-                                     [--resolution 32] [--points 32768] [--repeats 5]
+    python benchmarks/model_speed.py [--backend torch] [--widths 16 24 32 48 64 96 128]
+                                     [--resolution 32] [--points 32768] [--repeats 5] [--device cuda]
 
 The cloud is a synthetic part (a box with a through hole, surface samples; its 12 box edges and
 2 circles as curves), so no dev data is needed. ``predict`` is timed end to end (normalisation,
@@ -76,11 +76,12 @@ def median(fn, repeats: int) -> tuple:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", default="torch")
-    ap.add_argument("--widths", type=int, nargs="+", default=[16, 24, 32, 48, 64, 128])
+    ap.add_argument("--widths", type=int, nargs="+", default=[16, 24, 32, 48, 64, 96, 128])
     ap.add_argument("--resolution", type=int, default=32)
     ap.add_argument("--points", type=int, default=32768)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--train-repeats", type=int, default=3)
+    ap.add_argument("--device", default=None, help="torch device, e.g. cuda (default: the CPU)")
     args = ap.parse_args()
 
     shape = synthetic_part(args.points)
@@ -88,13 +89,15 @@ def main() -> None:
     if args.backend == "torch":
         import torch
 
-        threads = f", torch threads {torch.get_num_threads()}"
+        threads = f", torch threads {torch.get_num_threads()}, device {args.device or 'cpu'}"
     print(f"backend {args.backend}, resolution {args.resolution}, {args.points} points, "
           f"median of {args.repeats} (train: {args.train_repeats}){threads}")
     print(f"{'width':>5} {'params':>8} | {'predict s':>9} {'cpu s':>6} | {'inputs s':>8} {'network s':>9} {'M_e':>4} | "
           f"{'worst s':>7} {'M_o':>5} | {'train step s':>12} {'cpu s':>6}")
     for width in args.widths:
         model = create_model(args.backend, resolution=args.resolution, width=width)
+        if args.device:
+            model.to(args.device)
         params = sum(w.size for w in model.get_weights().values())
         inputs, targets = model.prepare(shape)
         threshold = model.config.threshold

@@ -307,3 +307,14 @@ def test_forward_matches_a_numpy_reference():
     assert np.allclose(out.occupancy_prob, occ, atol=1e-5)
     assert np.allclose(out.orientation_prob, ori, atol=1e-5)
     assert np.allclose(out.points, pts, atol=1e-5)
+
+
+def test_to_device_keeps_predictions():
+    shape = box_shape(800)
+    model = tiny()
+    model.fit([shape])
+    before = model.predict(shape.points)
+    assert model.to("cpu") is model and model.device.type == "cpu"
+    after = model.predict(shape.points)
+    assert np.array_equal(before.occupancy_prob, after.occupancy_prob)
+    assert np.isfinite(model.fit([shape])[0])

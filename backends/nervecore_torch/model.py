@@ -19,38 +19,54 @@ def losses(net: NerveNet, inputs: NetworkInputs, targets: Targets) -> Dict[str, 
     """The paper's masked losses: BCE on M_o (occupancy), BCE on M_e (3 faces per cube),
     L1 (summed over xyz, cube-local units, before clipping) on M_p; M_e = M_p = GT occupancy."""
     r = inputs.resolution
-    f_occ, f_ori, f_pnt = net.encode(*_tensors(inputs))
-    idx_o = torch.from_numpy(np.flatnonzero(inputs.mask_o))
+    dev = next(net.parameters()).device
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
+    f_occ, f_ori, f_pnt = net.encode(*_tensors(inputs, dev))
+    flat_o = np.flatnonzero(inputs.mask_o)
     flat_e = np.flatnonzero(targets.mask_e)
-    occ_logit = net.decode_occupancy(f_occ, idx_o)
-    gt_occ = torch.from_numpy(targets.occupancy.reshape(-1)[idx_o.numpy()])
+    occ_logit = net.decode_occupancy(f_occ, t(flat_o))
+    gt_occ = t(targets.occupancy.reshape(-1)[flat_o])
     l_o = F.binary_cross_entropy_with_logits(occ_logit, gt_occ)
     if len(flat_e):
-        idx_e = torch.from_numpy(flat_e)
-        lower = torch.from_numpy(lower_neighbours(flat_e, r))
+        idx_e = t(flat_e)
+        lower = t(lower_neighbours(flat_e, r))
         ori_logit = net.decode_orientation(f_ori, idx_e, lower)
-        gt_ori = torch.from_numpy(targets.orientation.reshape(-1, 3)[flat_e])
+        gt_ori = t(targets.orientation.reshape(-1, 3)[flat_e])
         l_e = F.binary_cross_entropy_with_logits(ori_logit, gt_ori)
         pnt = net.decode_point(f_pnt, idx_e)
-        gt_pnt = torch.from_numpy(targets.points.reshape(-1, 3)[flat_e])
+        gt_pnt = t(targets.points.reshape(-1, 3)[flat_e])
         l_p = (pnt - gt_pnt).abs().sum(dim=1).mean()
     else:  # a shape without curves: only occupancy is learned
         l_e = l_p = occ_logit.new_zeros(())
     return {"loss": l_o + l_e + l_p, "occupancy": l_o, "orientation": l_e, "point": l_p}
 
 
-def _tensors(inputs: NetworkInputs):
+def _tensors(inputs: NetworkInputs, device: torch.device):
     return (
-        torch.from_numpy(inputs.features),
-        torch.from_numpy(inputs.cube),
-        torch.from_numpy(inputs.inverse_count),
+        torch.from_numpy(inputs.features).to(device),
+        torch.from_numpy(inputs.cube).to(device),
+        torch.from_numpy(inputs.inverse_count).to(device),
     )
 
 
 class TorchModel(Model):
-    """NerVE in torch (CPU or whatever device torch's default is; float32)."""
+    """NerVE in torch, float32, on the CPU unless moved with :meth:`to` (e.g. ``"cuda"``)."""
 
     backend = "torch"
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.net.parameters()).device
+
+    def to(self, device) -> "TorchModel":
+        """Move the network and the Adam state to ``device``; returns self."""
+        device = torch.device(device)
+        self.net.to(device)
+        for state in self.optimizer.state.values():
+            for key, value in state.items():
+                if torch.is_tensor(value) and key != "step":
+                    state[key] = value.to(device)
+        return self
 
     def _build(self, weights: Dict[str, np.ndarray]) -> None:
         torch.manual_seed(self.seed)  # nothing random runs, but keep torch's global RNG reproducible
@@ -62,20 +78,22 @@ class TorchModel(Model):
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.learning_rate)
 
     def _get_weights(self) -> Dict[str, np.ndarray]:
-        return {n: to_layout(p.detach(), kind).numpy().copy() for n, (p, kind) in self._layout.items()}
+        return {n: to_layout(p.detach(), kind).cpu().numpy().copy() for n, (p, kind) in self._layout.items()}
 
     def _set_weights(self, weights: Dict[str, np.ndarray]) -> None:
         with torch.no_grad():
             for name, (p, kind) in self._layout.items():
-                p.copy_(from_layout(torch.from_numpy(np.asarray(weights[name], dtype=np.float32)), kind))
+                p.copy_(from_layout(torch.from_numpy(np.asarray(weights[name], dtype=np.float32)), kind).to(p.device))
 
     def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
         r = inputs.resolution
         self.net.eval()
+        dev = self.device
+        t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
         with torch.inference_mode():
-            f_occ, f_ori, f_pnt = self.net.encode(*_tensors(inputs))
+            f_occ, f_ori, f_pnt = self.net.encode(*_tensors(inputs, dev))
             flat_o = np.flatnonzero(inputs.mask_o)
-            occ = torch.sigmoid(self.net.decode_occupancy(f_occ, torch.from_numpy(flat_o))).numpy()
+            occ = torch.sigmoid(self.net.decode_occupancy(f_occ, t(flat_o))).cpu().numpy()
             occ_prob = np.zeros(r**3, dtype=np.float32)
             occ_prob[flat_o] = occ
             if mask_e is None:
@@ -84,10 +102,9 @@ class TorchModel(Model):
             ori_prob = np.zeros((r**3, 3), dtype=np.float32)
             points = np.zeros((r**3, 3), dtype=np.float32)
             if len(flat_e):
-                idx_e = torch.from_numpy(flat_e)
-                lower = torch.from_numpy(lower_neighbours(flat_e, r))
-                ori_prob[flat_e] = torch.sigmoid(self.net.decode_orientation(f_ori, idx_e, lower)).numpy()
-                points[flat_e] = self.net.decode_point(f_pnt, idx_e).clamp(-1.0, 1.0).numpy()
+                idx_e, lower = t(flat_e), t(lower_neighbours(flat_e, r))
+                ori_prob[flat_e] = torch.sigmoid(self.net.decode_orientation(f_ori, idx_e, lower)).cpu().numpy()
+                points[flat_e] = self.net.decode_point(f_pnt, idx_e).clamp(-1.0, 1.0).cpu().numpy()
         return NetworkOutputs(
             occupancy_prob=occ_prob.reshape(r, r, r),
             orientation_prob=ori_prob.reshape(r, r, r, 3),
@@ -112,8 +129,8 @@ class TorchModel(Model):
             if not s:
                 return None  # never stepped
             step = float(s["step"])
-            out[f"m.{name}"] = to_layout(s["exp_avg"], kind).numpy().copy()
-            out[f"v.{name}"] = to_layout(s["exp_avg_sq"], kind).numpy().copy()
+            out[f"m.{name}"] = to_layout(s["exp_avg"], kind).cpu().numpy().copy()
+            out[f"v.{name}"] = to_layout(s["exp_avg_sq"], kind).cpu().numpy().copy()
         out["step"] = np.array(step, dtype=np.float32)
         return out
 
@@ -124,9 +141,14 @@ class TorchModel(Model):
         if missing:
             raise ValueError(f"optimizer state incomplete (missing {', '.join(missing[:3])} ...)")
         step = float(opt["step"])
+
+        def moment(key: str, p: torch.Tensor, kind: str) -> torch.Tensor:
+            a = torch.from_numpy(np.asarray(opt[key], dtype=np.float32))
+            return from_layout(a, kind).contiguous().clone().to(p.device)
+
         for name, (p, kind) in self._layout.items():
             self.optimizer.state[p] = {
                 "step": torch.tensor(step),
-                "exp_avg": from_layout(torch.from_numpy(np.asarray(opt[f"m.{name}"], dtype=np.float32)), kind).contiguous().clone(),
-                "exp_avg_sq": from_layout(torch.from_numpy(np.asarray(opt[f"v.{name}"], dtype=np.float32)), kind).contiguous().clone(),
+                "exp_avg": moment(f"m.{name}", p, kind),
+                "exp_avg_sq": moment(f"v.{name}", p, kind),
             }

@@ -46,7 +46,7 @@ class Encoder(nn.Module):
     def forward(self, features: torch.Tensor, cube: torch.Tensor, inverse_count: torch.Tensor, r: int) -> torch.Tensor:
         """(N, k, F) neighbour inputs -> (r^3, C) cube features in C order."""
         x = self.point(features).amax(dim=1)  # (N, C)
-        pooled = torch.zeros(r**3, self.width, dtype=x.dtype).index_add_(0, cube, x) * inverse_count[:, None]
+        pooled = torch.zeros(r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
         g = pooled.t().reshape(1, self.width, r, r, r)
         for conv in self.conv:
             g = F.leaky_relu(conv(g), self.slope, inplace=True)
