@@ -75,6 +75,14 @@ def test_train_writes_checkpoints_logs_and_resumes(data, tmp_path, capsys):
     assert "options differ" in capsys.readouterr().err
 
 
+def test_train_validates_the_whole_pipeline_on_request(data, tmp_path):
+    d, v = data
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "1", "--val", str(v), "--val-pipeline"] + ARGS) == 0
+    val = _log(run)[0]["val"]
+    assert val["shapes"] == 1 and {"R_o", "pwl_cd", "param_cd", "failures"} <= set(val)
+
+
 def test_train_user_errors(data, tmp_path, capsys):
     d, _ = data
     empty = tmp_path / "empty"

@@ -4,7 +4,8 @@ Writes into ``--out RUN``: ``config.json`` (the options), ``checkpoint.npz`` (we
 state and counters, every epoch), ``model.npz`` (weights of the latest epoch, for
 ``nervecore.load_model(backend, weights="RUN/model.npz")``) and ``log.jsonl`` (one JSON
 line per epoch: mean losses, seconds, and validation metrics on the ABC dev set when it is
-available: R_o, P_o, C_e, D_p and the PWL curves' CD/HD under the dev set's protocol).
+available: R_o, P_o, C_e, D_p and CD/HD of the raw PWL graph of the predicted grid under the dev
+set's protocol; with ``--val-pipeline``, those of the whole pipeline as ``nervecore eval``).
 ``--resume`` continues a run from its checkpoint up to ``--epochs``.
 """
 
@@ -49,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="validation shapes (.npz with points and curves): a directory, 'auto' = the ABC dev set "
                         "if present, 'none' = no validation")
     p.add_argument("--val-limit", type=int, default=None, help="validate on the first N shapes only")
+    p.add_argument("--val-pipeline", action="store_true",
+                   help="validate the whole pipeline (refinement, parametric curves: nervecore.evaluation) "
+                        "instead of the raw PWL graph of the predicted grid")
     p.add_argument("--augment", choices=("none", "scan"), default="none",
                    help="scan: every epoch, each shape keeps 4096-32768 random points and half get noise up to "
                         "l/2 (the paper's stress tests; incompatible with --cache)")
@@ -113,6 +117,17 @@ def validate(model, shapes: List[tuple], spacing: float = 0.01) -> Dict[str, obj
     out["shapes"] = len(shapes)
     out["failures"] = failures
     return out
+
+
+def validate_pipeline(model, shapes: List[tuple]) -> Dict[str, object]:
+    """:func:`nervecore.evaluation.evaluate` of the whole pipeline (as ``nervecore eval``)."""
+    from types import SimpleNamespace
+
+    from nervecore.evaluation import evaluate, network_predictor, summarise
+
+    items = [SimpleNamespace(name=n, points=p, curves=c) for n, p, c in shapes]
+    summary = summarise(evaluate(items, network_predictor(model), resolution=model.resolution))
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in summary.items()}
 
 
 # ---------------------------------------------------------------------- progress
@@ -250,13 +265,14 @@ def run(args: argparse.Namespace) -> int:
         model.save(final)
         if val_shapes:
             t1 = time.perf_counter()
-            row["val"] = validate(model, val_shapes)
+            row["val"] = (validate_pipeline if args.val_pipeline else validate)(model, val_shapes)
             row["val_seconds"] = round(time.perf_counter() - t1, 3)
         _append_log(log, row)
         if not args.quiet:
             v = row.get("val") or {}
             fmt = lambda x: "n/a" if x is None else f"{x:.4g}"  # noqa: E731
-            extra = "".join(f" {k} {fmt(v.get(k))}" for k in ("R_o", "P_o", "C_e", "D_p", "CD", "HD")) if v else ""
+            keys = ("R_o", "P_o", "C_e", "D_p", "CD", "HD", "pwl_cd", "pwl_hd", "param_cd", "param_hd")
+            extra = "".join(f" {k} {fmt(v[k])}" for k in keys if k in v) if v else ""
             print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
     print(final)
     return 0
