@@ -16,6 +16,8 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 from scipy.interpolate import BSpline, make_lsq_spline
+from scipy.sparse import csr_matrix, identity
+from scipy.sparse.linalg import spsolve
 
 from .curves import Curve
 
@@ -307,12 +309,22 @@ def _fit_periodic(pts: np.ndarray, k: int) -> Optional[Curve]:
     h = 1.0 / m
     t = np.arange(-k, m + k + 1) * h
     try:
-        B = BSpline.design_matrix(u, t, k).toarray()
+        B = BSpline.design_matrix(u, t, k).tocsr()
     except ValueError:
         return None
-    Bf = B[:, :m].copy()
-    Bf[:, :k] += B[:, m:]
-    c, *_ = np.linalg.lstsq(Bf, q, rcond=None)
+    # Fold the k wrapped columns onto the first k (periodic control points), then solve the
+    # sparse normal equations (a cyclic band; a dense SVD here costs tens of ms).
+    fold = np.concatenate([np.arange(m), np.arange(k)])
+    P = csr_matrix((np.ones(m + k), (np.arange(m + k), fold)), shape=(m + k, m))
+    Bf = (B @ P).tocsc()
+    A = (Bf.T @ Bf).tocsc()
+    # A whisker of ridge keeps knot spans without vertices (Schoenberg-Whitney) solvable.
+    A = (A + identity(m, format="csc") * (1e-9 * A.diagonal().mean())).tocsc()
+    try:
+        c = np.asarray(spsolve(A, Bf.T @ q))
+    except (RuntimeError, ValueError):
+        return None
+    c = c.reshape(m, 3)
     if not np.all(np.isfinite(c)):
         return None
     return Curve.bspline(k, t, np.concatenate([c, c[:k]]), closed=True)

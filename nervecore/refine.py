@@ -70,13 +70,18 @@ DEFAULTS: Dict[str, float] = {
 
 
 # ---------------------------------------------------------------------- graph helpers
+_OBLIQUE = np.array([0.5773502691896258, 0.5773502691896257, 0.5773502691896259]) + [1e-3, -2e-3, 1e-3]
 def _simple_edges(edges: np.ndarray) -> np.ndarray:
     """Edges without self-loops and duplicates, each stored as (min, max), sorted."""
     if len(edges) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     e = np.sort(edges, axis=1)
     e = e[e[:, 0] != e[:, 1]]
-    return np.unique(e, axis=0) if len(e) else np.zeros((0, 2), dtype=np.int64)
+    if len(e) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    n = int(e.max()) + 1
+    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])  # 1-D keys: much faster than axis=0
+    return np.stack([key // n, key % n], axis=1)
 
 
 def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
@@ -138,17 +143,22 @@ def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[i
 
 # ---------------------------------------------------------------------- steps
 def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -> PWL:
-    """Merge coincident vertices (closer than ``merge_tol * l``), drop self-loops, duplicate
-    edges and isolated vertices."""
+    """Merge coincident vertices (within ``merge_tol * l`` of a neighbour in a sort along a
+    fixed oblique axis: exact duplicates always), drop self-loops, duplicate edges and
+    isolated vertices."""
     v, e = pwl.vertices, pwl.edges
-    if len(v) and merge_tol > 0:
-        pairs = cKDTree(v).query_pairs(merge_tol * cube_size(resolution), output_type="ndarray")
-        if len(pairs):
-            adj = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(v), len(v)))
-            _, label = connected_components(adj, directed=False)
-            # Keep the first vertex of each cluster (a cluster is within float noise anyway).
-            _, first = np.unique(label, return_index=True)
-            rep = first[label]
+    if len(v) > 1 and merge_tol > 0:
+        # Sort along a fixed oblique direction; coincident vertices have (nearly) equal keys,
+        # so checking sorted neighbours finds them without a KD-tree (several times faster).
+        tol = merge_tol * cube_size(resolution)
+        order = np.argsort(v @ _OBLIQUE, kind="stable")
+        w = v[order]
+        same = np.linalg.norm(np.diff(w, axis=0), axis=1) <= tol
+        if same.any():
+            cluster = np.concatenate([[0], np.cumsum(~same)])  # runs of linked neighbours
+            head = np.flatnonzero(np.concatenate([[True], ~same]))
+            rep = np.empty(len(v), dtype=np.int64)
+            rep[order] = order[head[cluster]]
             e = rep[e]
     return _compact(v, _simple_edges(e))
 
@@ -250,29 +260,26 @@ def bridge(
             new_v.append(m)
             new_e += [(int(ends[a]), idx), (idx, int(ends[b]))]
 
-    # T-junctions: nearest vertex ahead of the ray, off the end's own tail.
-    tree = cKDTree(v)
-    for a in np.flatnonzero(~used).tolist():
-        p, o = pos[a], out[a]
-        if not np.any(o):
-            continue
-        near = tree.query_ball_point(p + 0.5 * reach * o, 0.5 * reach + tol)
-        own = set(tails[a])
-        best, best_d = -1, np.inf
-        for q in near:
-            if q in own:
-                continue
-            d = v[q] - p
-            s = float(d @ o)
-            if not (0.0 < s <= reach):
-                continue
-            if float(np.linalg.norm(d - s * o)) > tol:
-                continue
-            dist = float(np.linalg.norm(d))
-            if dist < best_d:
-                best, best_d = q, dist
-        if best >= 0:
-            new_e.append((int(ends[a]), best))
+    # T-junctions: nearest vertex ahead of the ray, off the end's own tail. One batched ball
+    # query around the ray's midpoint, then the ray tests on all candidates at once.
+    free = np.flatnonzero(~used & np.any(out != 0, axis=1))
+    if len(free):
+        near = cKDTree(v).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
+        owner = np.repeat(np.arange(len(free)), [len(x) for x in near])
+        q = np.fromiter((i for x in near for i in x), dtype=np.int64, count=len(owner))
+        if len(q):
+            a = free[owner]
+            d = v[q] - pos[a]
+            s_ = np.einsum("ij,ij->i", d, out[a])
+            perp = np.linalg.norm(d - s_[:, None] * out[a], axis=1)
+            ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
+            ok &= np.fromiter((int(qq) not in tails[aa] for qq, aa in zip(q.tolist(), a.tolist())), dtype=bool, count=len(q))
+            if ok.any():
+                a, q, dist = a[ok], q[ok], np.linalg.norm(d[ok], axis=1)
+                order = np.lexsort((dist, a))  # per end, nearest first
+                a, q = a[order], q[order]
+                first = np.concatenate([[True], a[1:] != a[:-1]])
+                new_e += [(int(ends[x]), int(y)) for x, y in zip(a[first].tolist(), q[first].tolist())]
     if not new_e:
         return pwl
     verts = np.concatenate([v, np.asarray(new_v).reshape(-1, 3)])
@@ -380,10 +387,10 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` every path from a
     degree-1 vertex to a junction (degree > 2). Isolated open paths with at least ``n_p``
     vertices are kept either way (a curve whose ends were lost is still a curve)."""
-    if pwl.num_edges == 0:
-        return pwl
-    label, n_paths, end_v, n_edges = _path_summary(pwl)
     deg = pwl.degrees()
+    if pwl.num_edges == 0 or not np.any(deg == 1):
+        return pwl  # no dangling vertex, no protruding path
+    label, n_paths, end_v, n_edges = _path_summary(pwl)
     open_ = end_v[:, 0] >= 0
     d0 = np.where(open_, deg[np.maximum(end_v[:, 0], 0)], 2)
     d1 = np.where(open_, deg[np.maximum(end_v[:, 1], 0)], 2)
@@ -400,10 +407,10 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     """Paper step 3: of several paths joining the same two endpoints (degree > 2) whose
     symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
-    if pwl.num_edges == 0:
-        return pwl
-    label, n_paths, end_v, _ = _path_summary(pwl)
     deg = pwl.degrees()
+    if pwl.num_edges == 0 or np.count_nonzero(deg > 2) < 1:
+        return pwl  # multi-paths need junctions
+    label, n_paths, end_v, _ = _path_summary(pwl)
     v = pwl.vertices
     lim = delta_p * cube_size(resolution)
     open_ = end_v[:, 0] >= 0
@@ -516,10 +523,11 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     o = {**DEFAULTS, **options}
     r = int(resolution)
     g = clean(pwl, r, o["merge_tol"])
-    # Rounds of repairs until nothing changes. They terminate: each round is a finite pass,
-    # and the loop is capped at max_rounds anyway.
+    # Rounds of repairs until a round changes nothing. They terminate: each step is a finite
+    # pass, and the loop is capped at max_rounds anyway. Steps return their input object
+    # unchanged when they have nothing to do, which is how changes are detected.
     for _ in range(int(o["max_rounds"])):
-        before = (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum())
+        start = g
         g = collapse_small_cycles(g, r, o["cycle_radius"])
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
@@ -528,11 +536,12 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         if o["brep"]:
             g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"])
         g = merge_multipaths(g, r, o["delta_p"])
-        if (g.num_vertices, g.num_edges, g.vertices.sum(), g.edges.sum()) == before:
+        if g is start:
             break
     if o["brep"]:
         # Long protruding paths go once, after the repairs: removing two at one junction can
         # leave a new free end there, and peeling again would eat the real curve behind it.
-        g = remove_spurs(g, r, o["n_p"], brep=True)
-        g = merge_multipaths(g, r, o["delta_p"])
+        h = remove_spurs(g, r, o["n_p"], brep=True)
+        if h is not g:
+            g = merge_multipaths(h, r, o["delta_p"])
     return g
