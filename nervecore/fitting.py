@@ -124,13 +124,15 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     if L > 1e-9 * size:
         e1 = chord / L
         u2, u3 = _perp_basis(e1)
-        y2, y3 = P @ u2, P @ u3
+        X = P @ np.stack([e1, u2, u3], axis=1)  # coordinates along the chord and across it
+        x, y2, y3 = X[:, 0], X[:, 1], X[:, 2]
         # Plane through the chord best fitting the vertices: the dominant direction of the
         # vertices' offsets across the chord (2x2 eigenproblem in closed form).
         phi = 0.5 * np.arctan2(2.0 * float(y2 @ y3), float(y2 @ y2 - y3 @ y3))
-        m = np.cos(phi) * u2 + np.sin(phi) * u3
+        cp, sp = np.cos(phi), np.sin(phi)
+        m = cp * u2 + sp * u3
         normal = _cross(e1, m)
-        x, y, h = P @ e1, P @ m, P @ normal
+        y, h = cp * y2 + sp * y3, cp * y3 - sp * y2
         syy = float(y @ y)
         if not syy > 1e-18 * size * size * len(pts):
             return None
@@ -401,14 +403,14 @@ def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
     return c.kind, dict(c.params, _closed=c.closed), np.zeros(len(pts))
 
 
-def _longest(pts: np.ndarray, s: int, fits, lo: int) -> int:
-    """Largest e (<= len - 1) with fits(pts[s:e + 1]), by doubling then bisection; assumes
-    pts[s:lo + 1] fits. The doubling stops at the path end and the bisection halves a finite
-    interval, so both loops terminate."""
+def _longest(pts: np.ndarray, s: int, fits, lo: int, step: int = 1) -> int:
+    """Largest e (<= len - 1) with fits(pts[s:e + 1]), by doubling (from ``step``) then
+    bisection; assumes pts[s:lo + 1] fits. The doubling stops at the path end and the
+    bisection halves a finite interval, so both loops terminate."""
     n = len(pts)
     if lo >= n - 1:
         return n - 1
-    step = 1
+    step = max(1, int(step))
     good, bad = lo, n
     while True:
         e = min(n - 1, lo + step)
@@ -429,13 +431,13 @@ def _longest(pts: np.ndarray, s: int, fits, lo: int) -> int:
     return good
 
 
-def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
+def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> Optional[List[int]]:
     """Cut indices [0, .., n-1] splitting a corner-free open chain into lines and arcs, or
-    None when the chain is freeform (a short piece, or arcs only without any line)."""
+    None when the chain is freeform (a short piece, or arcs only without any line).
+    ``whole_tried``: the caller already knows no single primitive fits the whole chain."""
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
     n = len(pts)
-    first = _prim(pts, tol, mx)
-    if first is not None:
+    if not whole_tried and _prim(pts, tol, mx) is not None:
         return [0, n - 1]
     min_piece = max(2, int(o["min_piece"]))
     if n < 2 * min_piece:
@@ -451,11 +453,9 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float) -> Optional[List[int]]:
     kinds: List[str] = []
     s = 0
     while s < n - 1:  # s strictly increases every pass: terminates
-        e_line = _longest(pts, s, line_ok, s + 1)
-        if e_line == n - 1:
-            e_arc = s
-        else:
-            e_arc = _longest(pts, s, arc_ok, s + 2) if s + 2 < n and arc_ok(pts[s : s + 3]) else s
+        e_line = _longest(pts, s, line_ok, s + 1, min_piece)
+        # (three vertices always fit an arc unless collinear, and then the line wins anyway)
+        e_arc = s if e_line == n - 1 else _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
         # line long enough to be one (min_piece vertices) wins unless the arc doubles its reach.
         if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
@@ -580,10 +580,10 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
     return True
 
 
-def _chain_pieces(pts: np.ndarray, o: dict, l: float) -> List[Piece]:
+def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> List[Piece]:
     """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
     B-spline."""
-    cuts = _segment_cuts(pts, o, l)
+    cuts = _segment_cuts(pts, o, l, whole_tried)
     if cuts is not None:
         pieces = _pieces_from_cuts(pts, cuts, o, l)
         if len(pieces) == 1 or _smooth(pieces, o, False):
@@ -634,7 +634,8 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
     out: List[Piece] = []
     for a, b in zip(bounds[:-1], bounds[1:]):
         if b > a:
-            out.extend(_chain_pieces(pts[a : b + 1], o, l))
+            # a path without corners was tried whole as a primitive already
+            out.extend(_chain_pieces(pts[a : b + 1], o, l, whole_tried=len(bounds) == 2 and not closed))
     return out
 
 
