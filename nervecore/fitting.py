@@ -457,8 +457,9 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
         # (three vertices always fit an arc unless collinear, and then the line wins anyway)
         e_arc = s if e_line == n - 1 else _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
-        # line long enough to be one (min_piece vertices) wins unless the arc doubles its reach.
-        if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
+        # line long enough to be one (min_piece vertices) wins; the few arc vertices it takes
+        # are given back when the cut moves to the tangent point.
+        if e_line - s + 1 >= min_piece:
             e, kind = e_line, "line"
         else:
             e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
@@ -581,14 +582,55 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
 
 
 def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> List[Piece]:
-    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
-    B-spline."""
-    cuts = _segment_cuts(pts, o, l, whole_tried)
-    if cuts is not None:
-        pieces = _pieces_from_cuts(pts, cuts, o, l)
+    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence (the
+    greedy segmentation run forwards, else backwards), or a B-spline."""
+    for direction in (1, -1):  # the greedy fit is not symmetric: give the reverse a chance
+        p = pts if direction == 1 else pts[::-1]
+        cuts = _segment_cuts(p, o, l, whole_tried)
+        if cuts is None:
+            continue
+        pieces = _pieces_from_cuts(p, cuts, o, l)
         if len(pieces) == 1 or _smooth(pieces, o, False):
-            return pieces
+            return pieces if direction == 1 else _reverse_pieces(pieces)
     return [(_spline_fit(pts, False, o["degree"]), pts)]
+
+
+def _reverse_pieces(pieces: List[Piece]) -> List[Piece]:
+    """The same pieces traversed the other way (refitted: fits hold their first point as start)."""
+    out = []
+    for (kind, params, res), sup in reversed(pieces):
+        rev = sup[::-1]
+        f = _line_fit(rev) if kind == "line" else _arc_fit(rev) if kind == "arc" else None
+        out.append((f if f is not None else (kind, params, res), rev))
+    return out
+
+
+def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
+    """Line/arc pieces of a corner-free loop (slots, rounded polygons), or None (freeform).
+
+    The loop's start is arbitrary, so segment it once from vertex 0 to find its longest line,
+    then again from that line's middle vertex; the two halves of that line, at both ends of
+    the second segmentation, are joined back into one piece across the seam.
+    """
+    q = pts[:-1]
+    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
+    cuts = _segment_cuts(pts, o, l)
+    if cuts is None or len(cuts) <= 2:
+        return None
+    lines = [(b - a, (a + b) // 2) for (a, b) in zip(cuts[:-1], cuts[1:]) if _ok(_line_fit(pts[a : b + 1])[2], tol, mx)]
+    r0 = (max(lines)[1] if lines else cuts[1]) % len(q)
+    rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
+    cuts = _segment_cuts(rot, o, l)
+    if cuts is None or len(cuts) <= 2:
+        return None
+    pieces = _pieces_from_cuts(rot, cuts, o, l)
+    (fa, sa), (fz, sz) = pieces[0], pieces[-1]
+    if fa[0] == "line" and fz[0] == "line" and len(pieces) > 2:
+        union = np.concatenate([sz, sa[1:]])
+        f = _line_fit(union)
+        if _ok(f[2], tol, mx):
+            pieces = [(f, union)] + pieces[1:-1]
+    return pieces if _smooth(pieces, o, True) else None
 
 
 def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Piece]:
@@ -617,15 +659,9 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
         if len(corners) == 0:
             # No corner: segment the loop as a chain from vertex 0, then again from the first
             # cut found (a real primitive boundary), so the seam does not split a primitive.
-            cuts = _segment_cuts(pts, o, l)
-            if cuts is not None and len(cuts) > 2:
-                r0 = cuts[1] % len(q)
-                rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
-                cuts2 = _segment_cuts(rot, o, l)
-                if cuts2 is not None and len(cuts2) > 2:
-                    pieces = _pieces_from_cuts(rot, cuts2, o, l)
-                    if _smooth(pieces, o, True):
-                        return pieces
+            pieces = _loop_pieces(pts, o, l)
+            if pieces is not None:
+                return pieces
             return [(_spline_fit(pts, True, o["degree"]), pts)]
         start = int(corners[0])
         pts = np.concatenate([q[start:], q[:start], q[start : start + 1]])
