@@ -567,14 +567,16 @@ def _end_tangents(fit: _Fit) -> Tuple[np.ndarray, np.ndarray]:
 
 
 def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
-    """Whether consecutive pieces meet tangent-continuously (see ``smooth_angle``); two lines
-    meeting without a corner between them are never smooth (they would be one line)."""
+    """Whether consecutive pieces alternate between lines and arcs and meet
+    tangent-continuously (see ``smooth_angle``)."""
     cos_lim = np.cos(np.radians(o["smooth_angle"]))
     pairs = list(zip(pieces[:-1], pieces[1:]))
     if closed and len(pieces) > 1:
         pairs.append((pieces[-1], pieces[0]))
     for (fa, _), (fb, _) in pairs:
-        if fa[0] == "line" and fb[0] == "line":
+        if fa[0] == fb[0]:
+            # Two lines, or two arcs, meeting without a corner and not merged into one: the
+            # chain is a freeform curve approximated piecewise, not a CAD line/arc sequence.
             return False
         if float(_end_tangents(fa)[1] @ _end_tangents(fb)[0]) < cos_lim:
             return False
