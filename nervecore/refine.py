@@ -38,6 +38,7 @@ __all__ = [
     "DEFAULTS",
     "refine",
     "clean",
+    "trim_hooks",
     "reconnect",
     "bridge",
     "close_ends",
@@ -61,6 +62,9 @@ DEFAULTS: Dict[str, float] = {
     "bridge_tol": 1.0,
     # Coincident vertices: closer than this fraction of l (float noise, repeated points).
     "merge_tol": 1e-6,
+    # A dangling end whose last edge turns by more than this is a stray cube, not a curve end
+    # (twice the 45 degrees the reconnection test tolerates on average).
+    "hook_angle": 90.0,
     # Small cycles: vertices within a ball of radius sqrt(3) l (one 2x2x2 block of cubes).
     "cycle_radius": float(np.sqrt(3.0)),
     # Every step either removes structure or joins two dangling ends, so a few rounds reach
@@ -161,6 +165,42 @@ def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -
             rep[order] = order[head[cluster]]
             e = rep[e]
     return _compact(v, _simple_edges(e))
+
+
+def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_angle"]) -> PWL:
+    """Drop end vertices that hook off their curve: a degree-1 vertex whose edge turns by
+    more than ``hook_angle`` degrees from the direction of the two vertices before it.
+
+    A stray cube next to a gap's end (a one-cube spur) makes the gap's end look like a curve
+    interior and points the end's tangent sideways, so neither the tangent test nor the spur
+    rule applies; without the hook the end is found and reconnected. One pass: each hook
+    costs at most one cube of curve.
+    """
+    deg = pwl.degrees()
+    ends = np.flatnonzero(deg == 1)
+    if len(ends) == 0:
+        return pwl
+    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
+    u = nbr[ptr[ends]]
+    ok = deg[u] == 2
+    ends, u = ends[ok], u[ok]
+    if len(ends) == 0:
+        return pwl
+    two = nbr[ptr[u][:, None] + np.arange(2)]  # u's two neighbours; w is the one that is not v
+    w = np.where(two[:, 0] == ends, two[:, 1], two[:, 0])
+    v = pwl.vertices
+    d1 = v[u] - v[w]
+    d2 = v[ends] - v[u]
+    n1 = np.linalg.norm(d1, axis=1)
+    n2 = np.linalg.norm(d2, axis=1)
+    cosang = np.einsum("ij,ij->i", d1, d2) / np.maximum(n1 * n2, 1e-300)
+    hook = (cosang < np.cos(np.radians(hook_angle))) & (n1 > 0) & (n2 > 0) & (deg[w] >= 1)
+    if not hook.any():
+        return pwl
+    drop = np.zeros(pwl.num_vertices, dtype=bool)
+    drop[ends[hook]] = True
+    keep = ~drop[pwl.edges].any(axis=1)
+    return _compact(v, pwl.edges[keep])
 
 
 def reconnect(
@@ -529,6 +569,7 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     for _ in range(int(o["max_rounds"])):
         start = g
         g = collapse_small_cycles(g, r, o["cycle_radius"])
+        g = trim_hooks(g, r, o["hook_angle"])
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
