@@ -63,8 +63,8 @@ DEFAULTS: Dict[str, float] = {
     # Coincident vertices: closer than this fraction of l (float noise, repeated points).
     "merge_tol": 1e-6,
     # A dangling end whose last edge turns by more than this is a stray cube, not a curve end
-    # (twice the 45 degrees the reconnection test tolerates on average).
-    "hook_angle": 90.0,
+    # (a one-cube spur leaves at ~90 degrees; 60 keeps clear of the 45-degree corner test).
+    "hook_angle": 60.0,
     # Small cycles: vertices within a ball of radius sqrt(3) l (one 2x2x2 block of cubes).
     "cycle_radius": float(np.sqrt(3.0)),
     # Every step either removes structure or joins two dangling ends, so a few rounds reach
@@ -422,11 +422,14 @@ def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     return label, n_paths, end_v, np.bincount(label, minlength=n_paths)
 
 
-def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False) -> PWL:
+def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False,
+                 isolated: bool = True) -> PWL:
     """Paper step 2: remove paths from a degree-1 vertex to a vertex of degree != 2 (through
     degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` every path from a
     degree-1 vertex to a junction (degree > 2). Isolated open paths with at least ``n_p``
-    vertices are kept either way (a curve whose ends were lost is still a curve)."""
+    vertices are kept either way (a curve whose ends were lost is still a curve); shorter
+    isolated paths only with ``isolated`` (refine keeps them until the gap closure had its
+    chance: a piece between two gaps is a curve's middle)."""
     deg = pwl.degrees()
     if pwl.num_edges == 0 or not np.any(deg == 1):
         return pwl  # no dangling vertex, no protruding path
@@ -437,7 +440,7 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     dangling = open_ & ((d0 == 1) | (d1 == 1))
     short = n_edges + 1 < n_p
     junction = np.maximum(d0, d1) > 2
-    drop_path = dangling & (short | (bool(brep) & junction))
+    drop_path = dangling & ((short & (junction | bool(isolated))) | (bool(brep) & junction))
     if not drop_path.any():
         return pwl
     return _compact(pwl.vertices, pwl.edges[~drop_path[label]])
@@ -571,11 +574,12 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         g = collapse_small_cycles(g, r, o["cycle_radius"])
         g = trim_hooks(g, r, o["hook_angle"])
         g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False)
+        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False)
+        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
         if o["brep"]:
             g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"])
+        g = remove_spurs(g, r, o["n_p"], brep=False)
         g = merge_multipaths(g, r, o["delta_p"])
         if g is start:
             break
