@@ -10,8 +10,9 @@ point decoders run on the GT occupied cubes (``M_e``, what a trained network pas
 split into input preparation and network time; ``worst`` runs them on every M_o cube (an
 untrained network's upper bound).
 A train step (forward, masked losses, backward, Adam) is timed on prepared inputs. Times are
-medians of wall-clock runs, with the process CPU time (all threads) beside the main ones; the
-torch thread count is shown (on a shared machine, compare CPU times).
+medians of wall-clock runs; ``min`` is the fastest predict and ``cpu`` the process CPU time
+(all threads); the torch thread count is shown. On a shared machine the medians carry other
+processes' load: compare ``min`` and ``cpu`` too.
 """
 
 from __future__ import annotations
@@ -62,15 +63,15 @@ def synthetic_part(n: int, seed: int = 0) -> Shape:
 
 
 def median(fn, repeats: int) -> tuple:
-    """Median wall-clock and CPU (process, all threads) seconds of ``repeats`` calls; on a
-    shared machine CPU time is the steadier figure, wall time the one a user waits."""
+    """Median wall-clock, median CPU (process, all threads) and fastest wall-clock seconds of
+    ``repeats`` calls; on a shared machine the fastest run is the least disturbed one."""
     wall, cpu = [], []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    return float(np.median(wall)), float(np.median(cpu))
+    return float(np.median(wall)), float(np.median(cpu)), float(np.min(wall))
 
 
 def main() -> None:
@@ -81,6 +82,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=32768)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--train-repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's choice)")
     ap.add_argument("--device", default=None, help="torch device, e.g. cuda (default: the CPU)")
     args = ap.parse_args()
 
@@ -89,10 +91,12 @@ def main() -> None:
     if args.backend == "torch":
         import torch
 
+        if args.threads:
+            torch.set_num_threads(args.threads)
         threads = f", torch threads {torch.get_num_threads()}, device {args.device or 'cpu'}"
     print(f"backend {args.backend}, resolution {args.resolution}, {args.points} points, "
           f"median of {args.repeats} (train: {args.train_repeats}){threads}")
-    print(f"{'width':>5} {'params':>8} | {'predict s':>9} {'cpu s':>6} | {'inputs s':>8} {'network s':>9} {'M_e':>4} | "
+    print(f"{'width':>5} {'params':>8} | {'predict s':>9} {'min s':>6} {'cpu s':>6} | {'inputs s':>8} {'network s':>9} {'M_e':>4} | "
           f"{'worst s':>7} {'M_o':>5} | {'train step s':>12} {'cpu s':>6}")
     for width in args.widths:
         model = create_model(args.backend, resolution=args.resolution, width=width)
@@ -113,7 +117,7 @@ def main() -> None:
         t_net = median(lambda: model.predict_inputs(inputs, targets.mask_e), args.repeats)
         model._train_step(inputs, targets)  # warm-up
         t_train = median(lambda: model._train_step(inputs, targets), args.train_repeats)
-        print(f"{width:>5} {params:>8} | {t_pred[0]:>9.3f} {t_pred[1]:>6.3f} | {t_in[0]:>8.3f} {t_net[0]:>9.3f} "
+        print(f"{width:>5} {params:>8} | {t_pred[0]:>9.3f} {t_pred[2]:>6.3f} {t_pred[1]:>6.3f} | {t_in[0]:>8.3f} {t_net[0]:>9.3f} "
               f"{int(targets.mask_e.sum()):>4} | {t_worst[0]:>7.3f} {int(inputs.mask_o.sum()):>5} | "
               f"{t_train[0]:>12.3f} {t_train[1]:>6.3f}", flush=True)
 
