@@ -1,7 +1,7 @@
 """CPU speed of the JAX backend per width: compile times, ``predict`` after compilation, a train step.
 
     python benchmarks/jax_speed.py [--widths 32] [--resolution 32] [--points 32768]
-                                   [--repeats 5] [--compare-torch]
+                                   [--repeats 5] [--compare-torch] [--parity]
 
 Same protocol as ``benchmarks/model_speed.py`` (same synthetic part, whose cloud and curves it
 imports from there): ``predict`` is end to end (normalisation, kNN, pooling indices, masks,
@@ -11,6 +11,8 @@ cubes (what a trained network passes them), split into input preparation and net
 ones (tracing + XLA compilation for that configuration and bucket sizes), for predict (all
 three jit functions) and for the train step. ``--compare-torch`` times the torch backend's
 predict and train step in the same process, so both columns see the same (shared) machine.
+``--parity`` also trains a torch model 5 steps on the part, loads its weights file in JAX and
+prints the largest differences of the outputs (on every M_o cube) and of the occupied cubes.
 Times are medians of wall-clock runs; ``CPU s`` is the median process CPU time of predict
 (all threads; steadier than wall time on a shared machine).
 """
@@ -56,6 +58,28 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def parity(shape, resolution: int, width: int, path: Path) -> str:
+    """Max |torch - JAX| of the outputs for one torch weights file loaded in both backends."""
+    from nervecore.model import load_model
+
+    tm = create_model("torch", resolution=resolution, width=width)
+    tm.fit([shape] * 5)
+    tm.save(path)
+    jm = load_model("jax", weights=path)
+    x = prepare_inputs(shape.points, tm.config)
+    ot, oj = tm.predict_inputs(x, x.mask_o), jm.predict_inputs(x, x.mask_o)
+    diff = {f: float(np.abs(getattr(ot, f) - getattr(oj, f)).max()) for f in ("occupancy_prob", "orientation_prob", "points")}
+    gt, gj = tm.predict(shape.points), jm.predict(shape.points)
+    same = np.array_equal(gt.occupancy, gj.occupancy) and np.array_equal(gt.orientation, gj.orientation)
+    # A 5-step network may occupy few cubes at 0.5: also compare decisions at other thresholds.
+    pt, pj = ot.occupancy_prob[x.mask_o], oj.occupancy_prob[x.mask_o]
+    flips = sum(int(np.count_nonzero((pt >= t) != (pj >= t))) for t in np.linspace(0.1, 0.9, 9))
+    return (f"parity width {width}: max |torch - jax| occupancy_prob {diff['occupancy_prob']:.1e}, orientation_prob "
+            f"{diff['orientation_prob']:.1e}, points (cube-local) {diff['points']:.1e} on {int(x.mask_o.sum())} M_o cubes; "
+            f"occupied cubes {int(gt.occupancy.sum())} vs {int(gj.occupancy.sum())}, identical grids: {same}; "
+            f"occupancy decisions differing at thresholds 0.1..0.9: {flips}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", type=int, nargs="+", default=[ModelConfig().width])
@@ -64,6 +88,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--train-repeats", type=int, default=3)
     ap.add_argument("--compare-torch", action="store_true")
+    ap.add_argument("--parity", action="store_true")
     args = ap.parse_args()
 
     shape = synthetic_part(args.points)
@@ -105,6 +130,12 @@ def main() -> None:
             tt = median(lambda: tm._train_step(inputs, targets), args.train_repeats)
             row += f" {tp:>15.3f} {tt:>13.3f}"
         print(row, flush=True)
+    if args.parity:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for width in args.widths:
+                print(parity(shape, args.resolution, width, Path(tmp) / f"w{width}.npz"), flush=True)
 
 
 if __name__ == "__main__":
