@@ -584,27 +584,14 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
 
 
 def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> List[Piece]:
-    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence (the
-    greedy segmentation run forwards, else backwards), or a B-spline."""
-    for direction in (1, -1):  # the greedy fit is not symmetric: give the reverse a chance
-        p = pts if direction == 1 else pts[::-1]
-        cuts = _segment_cuts(p, o, l, whole_tried)
-        if cuts is None:
-            continue
-        pieces = _pieces_from_cuts(p, cuts, o, l)
+    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
+    B-spline."""
+    cuts = _segment_cuts(pts, o, l, whole_tried)
+    if cuts is not None:
+        pieces = _pieces_from_cuts(pts, cuts, o, l)
         if len(pieces) == 1 or _smooth(pieces, o, False):
-            return pieces if direction == 1 else _reverse_pieces(pieces)
+            return pieces
     return [(_spline_fit(pts, False, o["degree"]), pts)]
-
-
-def _reverse_pieces(pieces: List[Piece]) -> List[Piece]:
-    """The same pieces traversed the other way (refitted: fits hold their first point as start)."""
-    out = []
-    for (kind, params, res), sup in reversed(pieces):
-        rev = sup[::-1]
-        f = _line_fit(rev) if kind == "line" else _arc_fit(rev) if kind == "arc" else None
-        out.append((f if f is not None else (kind, params, res), rev))
-    return out
 
 
 def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
