@@ -454,14 +454,14 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
     s = 0
     while s < n - 1:  # s strictly increases every pass: terminates
         e_line = _longest(pts, s, line_ok, s + 1, min_piece)
-        # (three vertices always fit an arc unless collinear, and then the line wins anyway)
-        e_arc = s if e_line == n - 1 else _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
         # line long enough to be one (min_piece vertices) wins; the few arc vertices it takes
         # are given back when the cut moves to the tangent point.
-        if e_line - s + 1 >= min_piece:
+        if e_line - s + 1 >= min_piece or e_line == n - 1:
             e, kind = e_line, "line"
         else:
+            # (three vertices always fit an arc unless collinear, and then the line wins anyway)
+            e_arc = _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
             e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
         if e - s + 1 < min_piece and e < n - 1:
             return None
