@@ -215,6 +215,8 @@ def main(argv=None) -> int:
         for (setting, method), row in rows.items():
             print(f"{setting:>9} {method:>9} F1 ", " ".join(f"{v:.2f}" for v in row["f1"]))
             print(f"{setting:>9} {method:>9} CD ", " ".join(f"{v:.5f}" for v in row["cd"]))
+            print(f"{setting:>9} {method:>9} HD ", " ".join(f"{v:.4f}" for v in row["hd"]))
+            print(f"{setting:>9} {method:>9} PWL HD ", " ".join(f"{v:.4f}" for v in row["pwl_hd"]))
     return 0
 
 

@@ -266,8 +266,8 @@ def _chord_params(pts: np.ndarray) -> np.ndarray:
 
 
 def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve:
-    """Least-squares B-spline of ``degree`` with uniform interior knots numbering half the
-    vertices (the paper's setting), end points held exactly; a loop without a junction
+    """Least-squares B-spline of ``degree`` with interior knots numbering half the vertices
+    (the paper's setting; placed uniformly in vertex order), end points held exactly; a loop without a junction
     (``closed``) gets a periodic spline. Falls back to fewer knots, then to a line, when the
     vertices cannot support the knots (Schoenberg-Whitney)."""
     k = int(degree)
@@ -286,7 +286,11 @@ def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve
     w[0] = w[-1] = 1e6  # pin the ends; the end control points are then set exactly below
     while n_int >= 0:
         n_int = min(n_int, len(pts) - k - 1)
-        t = np.concatenate([np.zeros(k + 1), np.linspace(0, 1, n_int + 2)[1:-1], np.ones(k + 1)])
+        # Interior knots uniform in vertex order (parameter quantiles): the paper's uniform
+        # knots when vertices are evenly spaced, and never a knot span without vertices
+        # (which makes a least-squares spline swing wildly across a bridged gap).
+        inner = np.quantile(u, np.linspace(0, 1, n_int + 2)[1:-1]) if n_int else np.zeros(0)
+        t = np.concatenate([np.zeros(k + 1), inner, np.ones(k + 1)])
         try:
             spl = make_lsq_spline(u, pts, t, k, w=w)
             c = np.array(spl.c, dtype=np.float64)
