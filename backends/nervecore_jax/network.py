@@ -33,6 +33,9 @@ Params = Dict[str, jax.Array]
 
 # Cube features are (r^3, C) arrays in C order; (i, j, k, C) when convolved.
 _CONV2D_DIMS = ("NHWC", "HWIO", "NHWC")
+# Full float32 products on every device (GPUs would otherwise use TF32 and lose torch parity);
+# on CPU this is what XLA does anyway.
+_PRECISION = jax.lax.Precision.HIGHEST
 
 
 def conv3x3x3(g: jax.Array, w: jax.Array) -> jax.Array:
@@ -43,7 +46,9 @@ def conv3x3x3(g: jax.Array, w: jax.Array) -> jax.Array:
     padded = jnp.pad(g, ((1, 1), (0, 0), (0, 0), (0, 0)))
     out = None
     for a in range(3):
-        y = jax.lax.conv_general_dilated(padded[a : a + r], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS)
+        y = jax.lax.conv_general_dilated(
+            padded[a : a + r], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS, precision=_PRECISION
+        )
         out = y if out is None else out + y
     return out
 
@@ -58,7 +63,7 @@ def mlp(x: jax.Array, params: Params, prefix: str, layers: int, slope: float, la
     """Dense layers ``prefix0 .. prefix{layers-1}`` with LeakyReLU after each (not the last
     unless ``last_activation``)."""
     for i in range(layers):
-        x = x @ params[f"{prefix}{i}.weight"] + params[f"{prefix}{i}.bias"]
+        x = jnp.matmul(x, params[f"{prefix}{i}.weight"], precision=_PRECISION) + params[f"{prefix}{i}.bias"]
         if i < layers - 1 or last_activation:
             x = leaky_relu(x, slope)
     return x
