@@ -7,7 +7,11 @@ width 8) whose compiled functions JAX caches across models of one configuration.
 from __future__ import annotations
 
 import importlib
+import subprocess
+import sys
+import textwrap
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +33,8 @@ from nervecore.model import (  # noqa: E402
     prepare_inputs,
     read_weights,
 )
+
+REPO = Path(__file__).resolve().parents[1]
 
 _backend_class("jax")  # imports backends/nervecore_jax from a source checkout when not installed
 njax = importlib.import_module("nervecore_jax")
@@ -324,3 +330,26 @@ def test_nervecore_train_with_the_jax_backend(tmp_path, capsys):
     # Resume to epoch 2 from the checkpoint (Adam state restored in JAX).
     assert main(args[:8] + ["2"] + args[9:] + ["--resume"]) == 0
     assert load_model("jax", weights=run / "model.npz").steps_trained == 4
+
+
+def test_missing_jax_or_optax_names_the_extra():
+    """Without jax (or with jax but no optax) the backend says which extra to install."""
+    code = textwrap.dedent(
+        """
+        import sys
+        from nervecore.model import create_model
+        for missing in ("jax", "optax"):
+            for m in [m for m in sys.modules if m.split(".")[0] in (missing, "nervecore_jax")]:
+                del sys.modules[m]
+            sys.modules[missing] = None  # makes `import missing` fail
+            try:
+                create_model("jax", resolution=8, width=4)
+            except ImportError as exc:
+                assert "pip install nervecore[jax]" in str(exc), exc
+                print(missing, "ok")
+            del sys.modules[missing]
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(REPO))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["jax", "ok", "optax", "ok"]
