@@ -56,11 +56,14 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
         # to start there.
         return pts[::-1] if at_start == to_junction else pts
 
+    dirs: Dict[Tuple[int, int], np.ndarray] = {}
     for j in list(at.keys()):
-        while True:  # each pass merges two pieces or stops
+        while True:  # each pass merges two pieces or drops a pair: terminates
             cand = [(i, s) for i, s in at[j] if alive[i] and pieces[i][0][0] in ("line", "arc")]
             best: Optional[Tuple[float, int, int, int, int]] = None
-            dirs = {(i, s): _direction(oriented(i, s, False), window) for i, s in cand}
+            for key in cand:  # each piece end's direction is computed once
+                if key not in dirs:
+                    dirs[key] = _direction(oriented(key[0], key[1], False), window)
             for x in range(len(cand)):
                 for y in range(x + 1, len(cand)):
                     (i, si), (k, sk) = cand[x], cand[y]
@@ -94,6 +97,29 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
     return [p for p, a in zip(pieces, alive) if a]
 
 
+def _line_paths(v: np.ndarray, paths: List[np.ndarray], tol: float, mx: float) -> np.ndarray:
+    """Which open paths fit their chord within tolerance (the line test of
+    :func:`nervecore.fitting.path_pieces`, vectorised over all paths)."""
+    if not paths:
+        return np.zeros(0, dtype=bool)
+    lens = np.array([len(p) for p in paths])
+    idx = np.concatenate(paths)
+    starts = np.cumsum(lens) - lens
+    a = v[idx[starts]]
+    b = v[idx[starts + lens - 1]]
+    seg = np.repeat(np.arange(len(paths)), lens)
+    d = (b - a)[seg]
+    P = v[idx] - a[seg]
+    L2 = np.einsum("ij,ij->i", d, d)
+    t = np.einsum("ij,ij->i", P, d) / np.where(L2 > 0, L2, 1.0)
+    r = P - np.minimum(np.maximum(t, 0.0), 1.0)[:, None] * d
+    r2 = np.einsum("ij,ij->i", r, r)
+    mean2 = np.add.reduceat(r2, starts) / lens
+    big2 = np.maximum.reduceat(r2, starts)
+    open_ = np.einsum("ij,ij->i", b - a, b - a) > 0
+    return open_ & (lens >= 2) & (mean2 <= tol * tol) & (big2 <= mx * mx)
+
+
 def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     """Parametric curves of a (refined) PWL graph, in the graph's frame.
 
@@ -114,11 +140,17 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     deg = pwl.degrees()
     pieces: List[Piece] = []
     ends: List[List[int]] = []
-    for path in pwl.paths():
+    paths = pwl.paths()
+    is_line = _line_paths(pwl.vertices, paths, o["fit_tol"] * 2.0 / r, o["fit_max"] * 2.0 / r)
+    for path, line in zip(paths, is_line.tolist()):
         closed = len(path) > 2 and path[0] == path[-1] and deg[path[0]] == 2
         if len(path) <= 3 and path[0] == path[-1] and not closed:
             continue  # a self-loop or a doubled edge back to its junction: no curve
-        got = path_pieces(pwl.vertices[path], closed, r, **o)
+        pts = pwl.vertices[path]
+        if line:  # most paths: one line, found for all paths at once below
+            got = [(("line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))), pts)]
+        else:
+            got = path_pieces(pts, closed, r, **o)
         for n, p in enumerate(got):
             va = int(path[0]) if n == 0 and not closed and deg[path[0]] > 2 else -1
             vb = int(path[-1]) if n == len(got) - 1 and not closed and deg[path[-1]] > 2 else -1

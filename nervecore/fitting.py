@@ -104,7 +104,7 @@ def _line_fit(pts: np.ndarray) -> _Fit:
     d = b - a
     L2 = float(d @ d)
     P = pts - a
-    s = np.clip(P @ d / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(pts))
+    s = np.minimum(np.maximum(P @ d / L2, 0.0), 1.0) if L2 > 0 else np.zeros(len(pts))
     r = P - s[:, None] * d
     return "line", {"start": a, "end": b}, np.sqrt(np.einsum("ij,ij->i", r, r))
 
