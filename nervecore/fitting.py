@@ -284,7 +284,7 @@ def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve
     n_int = len(pts) // 2
     w = np.ones(len(pts))
     w[0] = w[-1] = 1e6  # pin the ends; the end control points are then set exactly below
-    while n_int >= 0:
+    while n_int >= 0:  # n_int halves every failed pass and 0 ends the loop: terminates
         n_int = min(n_int, len(pts) - k - 1)
         # Interior knots uniform in vertex order (parameter quantiles): the paper's uniform
         # knots when vertices are evenly spaced, and never a knot span without vertices
@@ -485,7 +485,7 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
                 break
     if "line" not in kinds and len(kinds) > 1:
         return None  # tangent-continuous arcs of different radii and no line: freeform
-    _move_tangent_cuts(pts, cuts, kinds)
+    _move_tangent_cuts(pts, cuts, kinds, tol, mx)
     return cuts
 
 
@@ -508,7 +508,13 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
     return c0 - 0.5 * sol[0] * e1 - 0.5 * sol[1] * e2
 
 
-def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str]) -> None:
+def _fits_kind(pts: np.ndarray, kind: str, tol: float, mx: float) -> bool:
+    if kind == "line":
+        return _ok(_line_fit(pts)[2], tol, mx)
+    return _arc_fit(pts, tol, mx) is not None
+
+
+def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float) -> None:
     """Move each line/arc cut to the tangent point (in place).
 
     Greedy growth lets an arc run a few vertices into the next line (and the other way), so
@@ -542,7 +548,8 @@ def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str]) -> No
             continue
         cand = np.arange(lo, hi + 1)
         k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
-        cuts[i] = k
+        if k != c and _fits_kind(pts[a : k + 1], ka, tol, mx) and _fits_kind(pts[k : b + 1], kb, tol, mx):
+            cuts[i] = k  # only where both pieces still fit: noise can put the foot off
 
 
 def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Piece]:
