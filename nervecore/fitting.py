@@ -337,26 +337,23 @@ def _fit_periodic(pts: np.ndarray, k: int) -> Optional[Curve]:
 
 
 # ---------------------------------------------------------------------- corners
-def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: float) -> np.ndarray:
-    """Vertices where the path turns by more than ``angle_deg`` between the chords reaching
-    ``window`` (arc length) back and ahead; local maxima only (non-maximum suppression over
-    one window). For closed paths (last = first) indices refer to pts[:-1], cyclically."""
+def _turns(pts: np.ndarray, closed: bool, window: float):
+    """Turn angle (degrees) at each vertex between the chords reaching ``window`` (arc
+    length) back and ahead. Returns (turn, vertex index, arc-length position, loop period);
+    closed paths (last = first) give every vertex of pts[:-1], open ones the interior ones."""
     n = len(pts)
-    if n < 3:
-        return np.zeros(0, dtype=np.int64)
     if closed:
         q = pts[:-1]
         m = len(q)
-        if m < 3:
-            return np.zeros(0, dtype=np.int64)
         ext = np.concatenate([q, q, q])  # three laps so every vertex of the middle one has a window
-        seg = np.linalg.norm(np.diff(ext, axis=0), axis=1)
-        s = np.concatenate([[0.0], np.cumsum(seg)])
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ext, axis=0), axis=1))])
         idx = np.arange(m, 2 * m)
+        period = s[2 * m] - s[m]
     else:
         ext = pts
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         idx = np.arange(1, n - 1)
+        period = np.inf
     back = np.clip(np.searchsorted(s, s[idx] - window, side="right") - 1, 0, len(ext) - 1)
     fwd = np.clip(np.searchsorted(s, s[idx] + window, side="left"), 0, len(ext) - 1)
     d1 = ext[idx] - ext[back]
@@ -367,12 +364,20 @@ def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: floa
     cosang = np.ones(len(idx))
     cosang[good] = np.einsum("ij,ij->i", d1[good], d2[good]) / (n1[good] * n2[good])
     turn = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+    return turn, (idx - len(pts[:-1]) if closed else idx), s[idx], period
+
+
+def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: float) -> np.ndarray:
+    """Vertices where the path turns by more than ``angle_deg`` between the chords reaching
+    ``window`` (arc length) back and ahead; local maxima only (non-maximum suppression over
+    one window). For closed paths (last = first) indices refer to pts[:-1], cyclically."""
+    if len(pts) < 3 or (closed and len(pts) < 4):
+        return np.zeros(0, dtype=np.int64)
+    turn, idx, pos, period = _turns(pts, closed, window)
     cand = np.flatnonzero(turn > angle_deg)
     if len(cand) == 0:
         return np.zeros(0, dtype=np.int64)
     taken: List[int] = []
-    pos = s[idx]
-    period = s[2 * (len(ext) // 3)] - s[len(ext) // 3] if closed else np.inf
     for c in cand[np.argsort(-turn[cand], kind="stable")].tolist():  # finite list: terminates
         ok = True
         for t in taken:
@@ -384,8 +389,7 @@ def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: floa
                 break
         if ok:
             taken.append(c)
-    out = np.sort(idx[np.asarray(taken)] - (len(ext) // 3 if closed else 0))
-    return out.astype(np.int64)
+    return np.sort(idx[np.asarray(taken)]).astype(np.int64)
 
 
 # ---------------------------------------------------------------------- path -> curves
@@ -473,16 +477,14 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
         kinds.append(kind)
         s = e
     # Merge neighbours whose union is still one primitive (greedy growth can stop early on noise).
-    merged = True
-    while merged and len(kinds) > 1:  # each merge removes a cut: at most len(cuts) passes
-        merged = False
-        for i in range(len(kinds) - 1):
-            f = _prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
-            if f is not None:
-                del cuts[i + 1]
-                kinds[i : i + 2] = [f[0]]
-                merged = True
-                break
+    i = 0
+    while i < len(kinds) - 1:  # one sweep: each step merges (one cut fewer) or advances i
+        f = _prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
+        if f is not None:
+            del cuts[i + 1]
+            kinds[i : i + 2] = [f[0]]
+        else:
+            i += 1
     if "line" not in kinds and len(kinds) > 1:
         return None  # tangent-continuous arcs of different radii and no line: freeform
     _move_tangent_cuts(pts, cuts, kinds, tol, mx)
@@ -608,17 +610,24 @@ def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
 def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
     """Line/arc pieces of a corner-free loop (slots, rounded polygons), or None (freeform).
 
-    The loop's start is arbitrary, so segment it once from vertex 0 to find its longest line,
-    then again from that line's middle vertex; the two halves of that line, at both ends of
-    the second segmentation, are joined back into one piece across the seam.
+    The loop's start is arbitrary and would cut a primitive in two, so it is moved to the
+    middle of the longest straight run (turning less than ``smooth_angle`` over the corner
+    window); one segmentation from there, and the two halves of that line, at both ends, are
+    joined back across the seam. A loop without a straight run is freeform.
     """
     q = pts[:-1]
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    cuts = _segment_cuts(pts, o, l)
-    if cuts is None or len(cuts) <= 2:
+    turn, idx, _, _ = _turns(pts, True, o["corner_window"] * l)
+    flat = turn < o["smooth_angle"]
+    if not flat.any() or flat.all():
         return None
-    lines = [(b - a, (a + b) // 2) for (a, b) in zip(cuts[:-1], cuts[1:]) if _ok(_line_fit(pts[a : b + 1])[2], tol, mx)]
-    r0 = (max(lines)[1] if lines else cuts[1]) % len(q)
+    # longest circular run of flat vertices: start counting after a non-flat one
+    k0 = int(np.argmin(flat))
+    f = np.roll(flat, -k0)
+    edges = np.diff(np.concatenate([[0], f.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    j = int(np.argmax(stops - starts))
+    r0 = (k0 + (starts[j] + stops[j] - 1) // 2) % len(q)
     rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
     cuts = _segment_cuts(rot, o, l)
     if cuts is None or len(cuts) <= 2:
@@ -627,9 +636,9 @@ def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
     (fa, sa), (fz, sz) = pieces[0], pieces[-1]
     if fa[0] == "line" and fz[0] == "line" and len(pieces) > 2:
         union = np.concatenate([sz, sa[1:]])
-        f = _line_fit(union)
-        if _ok(f[2], tol, mx):
-            pieces = [(f, union)] + pieces[1:-1]
+        fu = _line_fit(union)
+        if _ok(fu[2], tol, mx):
+            pieces = [(fu, union)] + pieces[1:-1]
     return pieces if _smooth(pieces, o, True) else None
 
 
