@@ -140,6 +140,28 @@ def test_gt_grid_round_trip_is_close(curves):
     assert cKDTree(pred).query(g.vertices)[0].max() < 1.0 * L
 
 
+def _benchmark():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "postprocess.py"
+    spec = importlib.util.spec_from_file_location("postprocess", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@given(st.lists(st.one_of(circles(), helices(), polylines()), min_size=1, max_size=4), st.integers(0, 1000),
+       st.sampled_from([16, 64]))
+@settings(max_examples=25)
+def test_corrupted_grids_never_break_the_pipeline(curves, seed, r):
+    grid = _benchmark().corrupt(nervecore.encode(curves, resolution=r), seed, drop=0.1, spurs=0.1, flips=0.1,
+                                jitter=0.5)
+    g = refine(nervecore.to_pwl(grid), r)
+    for c in extract_curves(g, r):
+        assert np.all(np.isfinite(c.sample(9)))
+
+
 @given(random_graphs(), st.sampled_from([8, 64]))
 def test_extract_never_raises_on_random_graphs(g, r):
     for pwl in (g, refine(g, r)):
@@ -159,12 +181,7 @@ def test_empty_and_bad_input():
 # ---------------------------------------------------------------------- dev set
 @pytest.mark.slow
 def test_dev_set_postprocessing_scores(abc_dev_dir):
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("postprocess", Path(__file__).resolve().parents[1] / "benchmarks" / "postprocess.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _benchmark()
     shapes = []
     for f in sorted(abc_dev_dir.glob("*.npz")):
         with np.load(f) as d:
