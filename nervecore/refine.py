@@ -512,14 +512,31 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     within ``cycle_radius * l`` of their centroid become one vertex at that centroid; larger
     clusters (parallel double tracks) are left to :func:`merge_multipaths`.
     """
-    n, e = pwl.num_vertices, pwl.edges
+    n, e_all = pwl.num_vertices, pwl.edges
+    if len(e_all) < 3:
+        return pwl
+    # A short cycle is a component of its own (all degree 2: a loop smaller than a cube,
+    # left alone) or passes through a junction and lies within two edges of it: count walks
+    # on that neighbourhood only (a few percent of a grid's graph).
+    deg_all = pwl.degrees()
+    ptr, nbr = _adjacency(n, e_all)
+    near = deg_all >= 3
+    if not near.any():
+        return pwl
+    for _ in range(2):  # two hops
+        hit = np.zeros(n, dtype=bool)
+        src = np.flatnonzero(near)
+        cnt = ptr[src + 1] - ptr[src]
+        hit[nbr[np.repeat(ptr[src], cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]] = True
+        near |= hit
+    e = e_all[near[e_all[:, 0]] & near[e_all[:, 1]]]
     if len(e) < 3:
         return pwl
     a = csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     a = a + a.T
     a2 = a @ a
     a3 = a2 @ a
-    deg = pwl.degrees()
+    deg = np.bincount(e.ravel(), minlength=n)
     u, w = e[:, 0], e[:, 1]
     tri = np.asarray(a2[u, w]).ravel() > 0
     sq = np.asarray(a3[u, w]).ravel() - (deg[u] + deg[w] - 1) > 0
@@ -545,7 +562,7 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
         changed = True
     if not changed:
         return pwl
-    return _compact(v, _simple_edges(rep[e]))
+    return _compact(v, _simple_edges(rep[e_all]))
 
 
 # ---------------------------------------------------------------------- driver
