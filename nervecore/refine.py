@@ -1,25 +1,33 @@
 """PWL refinement (paper Sec. 3.3 and supplement A.2): repair the graph a grid decodes to.
 
 A predicted grid's PWL graph has gaps (missing cubes or face flags), spurs (stray cubes),
-parallel double tracks and tiny cycles around junctions. :func:`refine` applies small steps,
-each a function of its own, until nothing changes:
+parallel double tracks and tiny cycles around junctions. :func:`refine` runs small steps,
+each a function of its own, in rounds until a round changes nothing:
 
-1. :func:`clean`: self-loops, duplicate edges, coincident vertices, isolated vertices;
-2. :func:`reconnect`: the paper's step 1 - join two degree-1 vertices closer than
+0. :func:`clean` (once, first): coincident vertices, self-loops, duplicate edges, isolated
+   vertices;
+1. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
+   become one vertex;
+2. :func:`trim_hooks`: a one-cube hook at a dangling end (a stray cube beside a gap) is cut,
+   so the gap's real end is seen;
+3. :func:`reconnect`: the paper's step 1 - join two degree-1 vertices closer than
    ``delta_r`` whose tangents agree (``t1.t2 + t2.t3 > sqrt(2)``, supplement Fig. 10);
-3. :func:`remove_spurs` with ``N_p``: the paper's step 2 for short protruding paths;
-4. :func:`bridge`: beyond the paper - a dangling end whose tangent ray meets another dangling
-   end's ray (a lost corner) or passes next to a vertex (a lost T-junction) within ``delta_r``
-   is joined to it, so step 2 with ``brep=True`` does not delete the curve behind a gap;
-5. with ``brep=True`` (B-Rep: no free ends): :func:`close_ends` joins the dangling ends left
-   to the nearest end or vertex within ``delta_r``, then :func:`remove_spurs` removes the
-   long protruding paths that still have a free end;
-6. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
-   endpoints closer than ``delta_p`` keep the shortest;
-7. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
-   become one vertex.
+4. :func:`remove_spurs`: the paper's step 2 for short protruding paths (``n_p`` vertices);
+5. :func:`bridge`: beyond the paper - a dangling end whose tangent ray meets another end's ray
+   (a lost corner) or passes next to a vertex (a lost T-junction) within ``delta_r`` is joined;
+6. :func:`close_ends` (``brep=True``, B-Rep: no free ends): the ends still dangling are joined
+   to the nearest end or vertex within ``delta_r`` (facing ends up to ``2 delta_r``);
+7. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
+   endpoints closer than ``delta_p`` keep the shortest.
 
-All distances are options in units of the cube edge ``l = 2 / resolution``.
+After the rounds, with ``brep=True`` the long protruding paths still ending free are removed,
+once (the paper's B-Rep option). All distances are options in units of the cube edge
+``l = 2 / resolution`` (see :data:`DEFAULTS`).
+
+Termination: every step is a single pass over finite arrays (the walks in ``_chain_back``
+take at most ``tangent_steps`` edges), and the rounds are capped at ``max_rounds``; in
+practice two or three rounds reach the fixed point, as steps that add edges only ever join
+dangling vertices (each addition removes a degree-1 vertex) and the others only remove.
 """
 
 from __future__ import annotations
