@@ -47,10 +47,10 @@ FIT_DEFAULTS = {
     # mean the chain is freeform and becomes one B-spline).
     "min_piece": 4,
     # Joints between the line / arc pieces of a corner-free chain must be tangent-continuous
-    # (fillets, slots) within this angle, a third of the corner angle; a chain whose pieces
-    # meet at kinks is a freeform curve cut into primitives by the greedy fit, and becomes
-    # one B-spline instead.
-    "smooth_angle": 15.0,
+    # (fillets, slots) within this angle, half the corner angle (the end tangent of a short
+    # arc fitted to jittered points is off by ~10 degrees); a chain whose pieces meet at kinks
+    # is a freeform curve cut into primitives by the greedy fit, and becomes one B-spline.
+    "smooth_angle": 22.5,
     "degree": 2,  # B-spline degree (the paper's "order 3")
     # False: one curve per path (line / circle / arc / B-spline), no primitive splitting -
     # the plain path search of the paper, kept as a baseline.
