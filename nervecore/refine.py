@@ -340,6 +340,7 @@ def close_ends(
     delta_r: float = DEFAULTS["delta_r"],
     tangent_steps: int = DEFAULTS["tangent_steps"],
     consistency: float = DEFAULTS["consistency"],
+    bridge_tol: float = DEFAULTS["bridge_tol"],
 ) -> PWL:
     """B-Rep closure of the dangling ends the tangent tests left (run before the ``brep``
     removal of long protruding paths, which would otherwise delete a real curve behind a gap).
@@ -348,12 +349,14 @@ def close_ends(
     curve: two ends closer than ``delta_r * l`` are joined, and so are two ends up to
     ``2 delta_r * l`` apart that pass the paper's tangent test (nearest pairs first); an end left
     over is joined to the nearest vertex within ``delta_r * l`` not back along its own curve
-    (within 120 degrees of its tangent, off its own tail). Ends with nothing near are left to the removal step.
+    (within 120 degrees of its tangent, off its own tail), or up to ``2 delta_r * l`` straight
+    ahead (within ``bridge_tol * l`` of its tangent ray). Ends with nothing near are left to the removal step.
     """
     ends, out, tails = _dangling(pwl, tangent_steps)
     if len(ends) == 0:
         return pwl
     reach = delta_r * cube_size(resolution)
+    tol = bridge_tol * cube_size(resolution)
     v = pwl.vertices
     pos = v[ends]
     new_e: List[Tuple[int, int]] = []
@@ -377,7 +380,7 @@ def close_ends(
     rest = np.flatnonzero(~used)
     if len(rest):
         tree = cKDTree(v)
-        for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], reach)):
+        for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
             own = set(tails[a])
             best, best_d = -1, np.inf
             for q in near:
@@ -385,9 +388,15 @@ def close_ends(
                     continue
                 d = v[q] - pos[a]
                 dist = float(np.sqrt(d @ d))
-                # Anything not back along its own curve (within 120 degrees of the tangent): an
-                # end sitting on a lost corner continues sideways.
-                if float(d @ out[a]) > -0.5 * dist and dist < best_d:
+                along = float(d @ out[a])
+                # Within delta_r: anything not back along its own curve (within 120 degrees of
+                # the tangent; an end on a lost corner continues sideways). Up to 2 delta_r:
+                # only straight ahead (within bridge_tol of the tangent ray), as for end pairs.
+                if dist < reach:
+                    ok = along > -0.5 * dist
+                else:
+                    ok = along > 0 and dist * dist - along * along <= tol * tol
+                if ok and dist < best_d:
                     best, best_d = q, dist
             if best >= 0:
                 new_e.append((int(ends[a]), best))
@@ -603,7 +612,7 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
         g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
         if o["brep"]:
-            g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"])
+            g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"])
         g = remove_spurs(g, r, o["n_p"], brep=False)
         g = merge_multipaths(g, r, o["delta_p"])
         if g is start:
