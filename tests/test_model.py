@@ -302,3 +302,33 @@ def test_outputs_always_give_a_valid_grid(seed, threshold):
     assert np.all(g.occupancy_prob[~x.mask_o] == 0)
     assert np.all(g.points[~g.occupancy] == 0)
     assert g.transform == x.transform
+
+
+@settings(max_examples=40)
+@given(
+    n=st.integers(1, 60),
+    kind=st.sampled_from(["random", "same", "line", "plane", "duplicates"]),
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.floats(1e-6, 1e6),
+)
+def test_inputs_of_any_cloud(n, kind, seed, scale):
+    """Degenerate clouds (one point, collinear, planar, repeated points) give well-formed inputs."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(n, 3))
+    if kind == "same":
+        pts[:] = pts[0]
+    elif kind == "line":
+        pts = np.outer(rng.normal(size=n), rng.normal(size=3))
+    elif kind == "plane":
+        pts[:, 2] = 0.0
+    elif kind == "duplicates":
+        pts = np.concatenate([pts, pts])
+    pts = pts * scale + 3.0
+    x = prepare_inputs(pts, small)
+    r = small.resolution
+    assert x.features.shape == (len(pts), small.k, 6) and np.all(np.isfinite(x.features))
+    assert np.abs(x.points).max() <= 0.9 + 1e-9
+    flat_mask = x.mask_o.ravel()
+    assert np.all(flat_mask[x.cube])  # every point's cube is in M_o
+    counts = np.bincount(x.cube, minlength=r**3)
+    assert np.allclose(x.inverse_count * counts, (counts > 0).astype(float), atol=1e-6)
