@@ -479,7 +479,8 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     if len(cand) == 0:
         return pwl
     key = np.sort(end_v[cand], axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    flat_key = key[:, 0] * (int(pwl.num_vertices) + 1) + key[:, 1]  # 1-D keys: fast unique
+    _, inv, counts = np.unique(flat_key, return_inverse=True, return_counts=True)
     inv = inv.ravel()
     loops = cand[key[:, 0] == key[:, 1]]
     multi = cand[(counts[inv] > 1) & (key[:, 0] != key[:, 1])]
@@ -521,11 +522,43 @@ def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     return 0.5 * float(d.min(axis=1).mean() + d.min(axis=0).mean())
 
 
+def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
+    """Which edges (u, w) of a simple graph lie on a triangle or a square.
+
+    Enumerates the pairs (x, y) with x ~ u, y ~ w, x != w, y != u: x == y closes a triangle,
+    an edge x ~ y a square. Vectorised; graphs too dense for that (more than 2e6 pairs) use
+    walk counts instead: (A^2)_uw > 0, or (A^3)_uw above the deg(u) + deg(w) - 1
+    back-and-forth walks.
+    """
+    ptr, nbr = _adjacency(n, e)
+    deg = np.diff(ptr)
+    u, w = e[:, 0], e[:, 1]
+    pairs = deg[u] * deg[w]
+    total = int(pairs.sum())
+    if total > 2_000_000:
+        a = csr_matrix((np.ones(len(e)), (u, w)), shape=(n, n))
+        a = a + a.T
+        a2 = a @ a
+        a3 = a2 @ a
+        return (np.asarray(a2[u, w]).ravel() > 0) | (np.asarray(a3[u, w]).ravel() - (deg[u] + deg[w] - 1) > 0)
+    eid = np.repeat(np.arange(len(e)), pairs)
+    k = np.arange(total) - np.repeat(np.cumsum(pairs) - pairs, pairs)
+    cw = deg[w][eid]
+    x = nbr[ptr[u][eid] + k // cw]
+    y = nbr[ptr[w][eid] + k % cw]
+    valid = (x != w[eid]) & (y != u[eid])
+    tri = valid & (x == y)
+    keys = np.sort(np.minimum(u, w) * n + np.maximum(u, w))
+    q = np.minimum(x, y) * n + np.maximum(x, y)
+    pos = np.clip(np.searchsorted(keys, q), 0, max(len(keys) - 1, 0))
+    sq = valid & (x != y) & (keys[pos] == q)
+    return np.bincount(eid[tri | sq], minlength=len(e)) > 0
+
+
 def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAULTS["cycle_radius"]) -> PWL:
     """Contract triangles and squares lying in one 2x2x2 block of cubes to a single vertex.
 
-    An edge lies on a triangle when (A^2)_uv > 0 and on a square when (A^3)_uv exceeds the
-    deg(u) + deg(v) - 1 back-and-forth walks. Clusters of such edges whose vertices all lie
+    Edges on a triangle or a square are found by :func:`_on_short_cycle`. Clusters of such edges whose vertices all lie
     within ``cycle_radius * l`` of their centroid become one vertex at that centroid; larger
     clusters (parallel double tracks) are left to :func:`merge_multipaths`.
     """
@@ -549,17 +582,10 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     e = e_all[near[e_all[:, 0]] & near[e_all[:, 1]]]
     if len(e) < 3:
         return pwl
-    a = csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    a = a + a.T
-    a2 = a @ a
-    a3 = a2 @ a
-    deg = np.bincount(e.ravel(), minlength=n)
-    u, w = e[:, 0], e[:, 1]
-    tri = np.asarray(a2[u, w]).ravel() > 0
-    sq = np.asarray(a3[u, w]).ravel() - (deg[u] + deg[w] - 1) > 0
-    on = tri | sq
+    on = _on_short_cycle(n, e)
     if not on.any():
         return pwl
+    u, w = e[:, 0], e[:, 1]
     sub = coo_matrix((np.ones(on.sum()), (u[on], w[on])), shape=(n, n))
     _, label = connected_components(sub, directed=False)
     member = np.zeros(n, dtype=bool)
