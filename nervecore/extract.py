@@ -16,19 +16,10 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _ok, _prim, path_pieces, piece_curve
+from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _prim, path_pieces, piece_curve
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
-
-
-def _direction(pts: np.ndarray, window: float) -> np.ndarray:
-    """Unit direction from pts[0] into the piece, over a chord about ``window`` long."""
-    d = pts - pts[0]
-    dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-    k = int(np.argmax(dist >= window)) if np.any(dist >= window) else len(pts) - 1
-    n = dist[k]
-    return d[k] / n if n > 0 else np.zeros(3)
 
 
 def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: float) -> List[Piece]:
@@ -39,7 +30,6 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
     fewer merges than pieces and the loop terminates.
     """
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    window = o["corner_window"] * l
     cos_lim = np.cos(np.radians(o["corner_angle"]))
     alive = [True] * len(pieces)
     at: Dict[int, List[Tuple[int, int]]] = {}
@@ -63,7 +53,9 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
             best: Optional[Tuple[float, int, int, int, int]] = None
             for key in cand:  # each piece end's direction is computed once
                 if key not in dirs:
-                    dirs[key] = _direction(oriented(key[0], key[1], False), window)
+                    # exact tangent of the fitted line / arc, pointing away from the junction
+                    t0, t1 = _end_tangents(pieces[key[0]][0])
+                    dirs[key] = t0 if key[1] == 0 else -t1
             for x in range(len(cand)):
                 for y in range(x + 1, len(cand)):
                     (i, si), (k, sk) = cand[x], cand[y]
