@@ -45,7 +45,10 @@ class Encoder(nn.Module):
 
     def forward(self, features: torch.Tensor, cube: torch.Tensor, inverse_count: torch.Tensor, r: int) -> torch.Tensor:
         """(N, k, F) neighbour inputs -> (r^3, C) cube features in C order."""
-        x = self.point(features).amax(dim=1)  # (N, C)
+        n, k, f = features.shape
+        # 2-D rows, so every Linear output is a fresh tensor (in-place activations on the
+        # 3-D views a Linear would return cost autograd a copy of each activation).
+        x = self.point(features.reshape(n * k, f)).reshape(n, k, self.width).amax(dim=1)  # (N, C)
         pooled = torch.zeros(r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
         g = pooled.t().reshape(1, self.width, r, r, r)
         for conv in self.conv:
