@@ -463,32 +463,86 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
     while s < n - 1:  # s strictly increases every pass: terminates
         e_line = _longest(pts, s, line_ok, s + 1, min_piece)
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
-        # line long enough to be one (min_piece vertices) wins; the few arc vertices it takes
-        # are given back when the cut moves to the tangent point.
-        if e_line - s + 1 >= min_piece or e_line == n - 1:
+        # line long enough to be one (min_piece vertices) wins unless the arc reaches more than
+        # twice as far (then a short line fitted inside a small arc); the few vertices the
+        # winner takes from its neighbour come back when the cut moves to the tangent point,
+        # and lines hidden inside an arc-arc pair are cut out afterwards (_insert_lines).
+        if e_line == n - 1:
             e, kind = e_line, "line"
         else:
             # (three vertices always fit an arc unless collinear, and then the line wins anyway)
             e_arc = _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
-            e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
+            if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
+                e, kind = e_line, "line"
+            else:
+                e, kind = (e_line, "line") if e_line >= e_arc else (e_arc, "arc")
         if e - s + 1 < min_piece and e < n - 1:
             return None
         cuts.append(e)
         kinds.append(kind)
         s = e
-    # Merge neighbours whose union is still one primitive (greedy growth can stop early on noise).
+    _merge_neighbours(pts, cuts, kinds, tol, mx)
+    if _insert_lines(pts, cuts, kinds, tol, mx, min_piece):
+        # arcs left on both sides of an inserted line may now be one arc with their other
+        # neighbour; never merge the line back (an arc absorbs a short tangent line)
+        _merge_neighbours(pts, cuts, kinds, tol, mx, only="arc")
+    if "line" not in kinds and len(kinds) > 1:
+        return None  # tangent-continuous arcs of different radii and no line: freeform
+    _move_tangent_cuts(pts, cuts, kinds, tol, mx)
+    return cuts
+
+
+def _merge_neighbours(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float,
+                      only: Optional[str] = None) -> None:
+    """Merge neighbouring pieces whose union is still one primitive, in place (greedy growth
+    can stop early on noise); with ``only``, just pairs of that kind."""
     i = 0
     while i < len(kinds) - 1:  # one sweep: each step merges (one cut fewer) or advances i
+        if only is not None and not (kinds[i] == only and kinds[i + 1] == only):
+            i += 1
+            continue
         f = _prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
         if f is not None:
             del cuts[i + 1]
             kinds[i : i + 2] = [f[0]]
         else:
             i += 1
-    if "line" not in kinds and len(kinds) > 1:
-        return None  # tangent-continuous arcs of different radii and no line: freeform
-    _move_tangent_cuts(pts, cuts, kinds, tol, mx)
-    return cuts
+
+
+def _insert_lines(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float,
+                  min_piece: int) -> bool:
+    """Look for a short line hidden between two arcs, in place; True if any was found.
+
+    Greedy growth lets an arc run over a short straight between two fillets (a slot's short
+    side), so the chain reads arc-arc. For each arc-arc pair, find the longest stretch of
+    their union that fits a line (two pointers: linear in its length) and, when it has
+    min_piece vertices and the rest on both sides are still arcs, cut there.
+    """
+    found = False
+    i = 0
+    while i < len(kinds) - 1:  # i only grows (by 1, or by 3 past an insertion): terminates
+        if kinds[i] != "arc" or kinds[i + 1] != "arc":
+            i += 1
+            continue
+        a, b = cuts[i], cuts[i + 2]
+        best = (0, -1, -1)
+        q = a + 1
+        for p in range(a, b):
+            q = max(q, p + 1)
+            while q + 1 <= b and _ok(_line_fit(pts[p : q + 2])[2], tol, mx):
+                q += 1
+            if q - p + 1 > best[0]:
+                best = (q - p + 1, p, q)
+        length, p, q = best
+        if (length >= min_piece and p - a >= 2 and b - q >= 2
+                and _arc_fit(pts[a : p + 1], tol, mx) is not None and _arc_fit(pts[q : b + 1], tol, mx) is not None):
+            cuts[i + 1 : i + 2] = [p, q]
+            kinds[i : i + 2] = ["arc", "line", "arc"]
+            found = True
+            i += 3  # past the arc after the new line: its straight start is that line's end
+        else:
+            i += 1
+    return found
 
 
 def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
@@ -525,7 +579,8 @@ def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: 
     half of its piece away from the joint and the circle to the middle of the arc piece, and
     cut at the vertex nearest that foot (staying inside both pieces).
     """
-    for i in range(1, len(cuts) - 1):
+    # Two passes: a cut can only move once its neighbour cut has (the pieces must still fit).
+    for i in list(range(1, len(cuts) - 1)) * 2:
         ka, kb = kinds[i - 1], kinds[i]
         if {ka, kb} != {"line", "arc"}:
             continue

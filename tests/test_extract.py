@@ -61,6 +61,24 @@ def test_slot_is_line_arc_line_arc():
             assert c.length == pytest.approx(length, abs=3 * L)
 
 
+def test_fillets_around_a_short_straight():
+    # line - quarter arc - straight of ~13 l - quarter arc - line (fillet radius 4.8 l)
+    rad, straight = 0.15, 0.4
+    pts = np.concatenate([
+        line_pts([-0.3, -rad, 0], [0, -rad, 0])[:-1],
+        arc_pts([0, 0, 0], rad, -np.pi / 2, 0)[:-1],
+        line_pts([rad, 0, 0], [rad, straight, 0])[:-1],
+        arc_pts([0, straight, 0], rad, 0, np.pi / 2)[:-1],
+        line_pts([0, straight + rad, 0], [-0.3, straight + rad, 0]),
+    ])
+    cs = extract_curves(graph((pts, False)), R)
+    assert [c.kind for c in cs] == ["line", "arc", "line", "arc", "line"]
+    for c, expected in zip(cs, [0.3, np.pi / 2 * rad, straight, np.pi / 2 * rad, 0.3]):
+        assert c.length == pytest.approx(expected, abs=1.5 * L)
+    for a, b in zip(cs[:-1], cs[1:]):
+        assert np.allclose(a.end, b.start, rtol=0, atol=1e-12)  # shared joint (arcs: to rounding)
+
+
 def test_line_through_t_junction_is_one_curve():
     bar = line_pts([0, 0, 0], [0.4, 0, 0])
     mid = len(bar) // 2
@@ -91,8 +109,10 @@ def test_circle_through_spoke_junctions_is_one_circle():
 
 
 def test_freeform_chain_becomes_a_bspline_with_exact_ends():
-    t = np.linspace(0, 1, 80)
-    pts = np.stack([t, 0.2 * np.sin(2 * np.pi * t) * t, 0.1 * t**2], axis=1)  # bends of radius >= 4 l
+    # a spiral: curvature changes all along and never vanishes, so no line/arc chain fits
+    t = np.linspace(0, 1.5 * np.pi, 90)
+    rad = 0.15 + 0.12 * t
+    pts = np.stack([rad * np.cos(t), rad * np.sin(t), 0.05 * t], axis=1)
     (c,) = extract_curves(graph((pts, False)), R)
     assert c.kind == "bspline" and c.params["degree"] == 2
     assert np.array_equal(c.start, pts[0]) and np.array_equal(c.end, pts[-1])
