@@ -42,3 +42,28 @@ def test_bad_options():
         ScanVariation(min_points=5000, max_points=100)
     with pytest.raises(ValueError, match="max_noise"):
         ScanVariation(max_noise=-1)
+
+
+def test_train_command_with_scan_variation_resumes_with_it(tmp_path):
+    pytest.importorskip("torch")
+    import json
+
+    from nervecore.cli import main
+
+    data = tmp_path / "data"
+    data.mkdir()
+    part = plate_with_hole(n_points=3000)
+    norm_pts = part.points / np.abs(part.points).max() * 0.9
+    scale = 0.9 / np.abs(part.points).max()
+    np.savez(data / "a.npz", points=norm_pts, curves=np.stack([c[np.linspace(0, len(c) - 1, 64).astype(int)] * scale
+                                                               for c in part.curves]),
+             curve_type=np.full(len(part.curves), 2, np.int8))
+    run = tmp_path / "run"
+    common = ["train", "--data", str(data), "--out", str(run), "--resolution", "16", "--width", "8",
+              "--val", "none", "--quiet"]
+    assert main(common + ["--epochs", "1", "--augment", "scan"]) == 0
+    assert json.loads((run / "config.json").read_text())["augment"] == "scan"
+    assert main(common + ["--epochs", "2", "--resume"]) == 0  # keeps the run's augmentation
+    assert len((run / "log.jsonl").read_text().splitlines()) == 2
+    other = ["train", "--data", str(data), "--out", str(tmp_path / "r2"), "--val", "none", "--quiet"]
+    assert main(other + ["--augment", "scan", "--cache"]) == 2  # new points every epoch: no cache

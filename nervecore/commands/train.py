@@ -53,9 +53,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--val-pipeline", action="store_true",
                    help="validate the whole pipeline (refinement, parametric curves: nervecore.evaluation) "
                         "instead of the raw PWL graph of the predicted grid")
-    p.add_argument("--augment", choices=("none", "scan"), default="none",
+    p.add_argument("--augment", choices=("none", "scan"), default=None,
                    help="scan: every epoch, each shape keeps 4096-32768 random points and half get noise up to "
-                        "l/2 (the paper's stress tests; incompatible with --cache)")
+                        "l/2 (the paper's stress tests; incompatible with --cache). Default: none, or the "
+                        "resumed run's choice")
     p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -191,14 +192,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
     data = Path(args.data)
-    augment = None
-    if args.augment == "scan" and args.cache:
-        raise UsageError("--augment scan draws new points every epoch; it cannot be combined with --cache")
-    if args.augment == "scan":
-        from nervecore.data import ScanVariation
-
-        augment = ScanVariation(resolution=args.resolution or 32)
-    dataset = Dataset(data, resolution=None, augment=augment, seed=args.seed)
+    dataset = Dataset(data, resolution=None, seed=args.seed)
     if len(dataset) == 0:
         raise UsageError(f"--data {data}: no training shapes (*.npz) found")
 
@@ -233,9 +227,19 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         _write_json(cfg_path, {
             "backend": args.backend, "seed": args.seed, "data": str(data), "shapes": len(dataset),
-            "augment": args.augment,
+            "augment": args.augment or "none",
             "validation": str(val_dir) if val_dir else None, "model": model.config.to_dict(),
         })
+    if args.augment is None:  # a resumed run keeps its augmentation
+        previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
+        args.augment = previous.get("augment") or "none"
+    if args.augment == "scan":
+        if args.cache:
+            raise UsageError("--augment scan draws new points every epoch; it cannot be combined with --cache")
+        from nervecore.data import ScanVariation
+
+        # Model.fit calls dataset.set_epoch before every epoch: new, reproducible variations.
+        dataset.augment = ScanVariation(resolution=model.config.resolution)
     val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
     if not args.quiet:
         print(f"training {model!r} on {len(dataset)} shapes from {data}; "
@@ -245,7 +249,6 @@ def run(args: argparse.Namespace) -> int:
     samples = _Cached(dataset, model, cache) if cache is not None else dataset
     while model.epochs_trained < args.epochs:
         epoch = model.epochs_trained + 1
-        dataset.set_epoch(epoch)  # new, reproducible scan variations every epoch
         bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet)
         parts: List[Dict[str, float]] = []
 
