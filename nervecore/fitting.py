@@ -579,34 +579,44 @@ def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: 
     half of its piece away from the joint and the circle to the middle of the arc piece, and
     cut at the vertex nearest that foot (staying inside both pieces).
     """
-    # Two passes: a cut can only move once its neighbour cut has (the pieces must still fit).
-    for i in list(range(1, len(cuts) - 1)) * 2:
-        ka, kb = kinds[i - 1], kinds[i]
-        if {ka, kb} != {"line", "arc"}:
-            continue
-        a, c, b = cuts[i - 1], cuts[i], cuts[i + 1]
-        line_rng, arc_rng = ((a, c), (c, b)) if ka == "line" else ((c, b), (a, c))
-        lp = pts[line_rng[0] : line_rng[1] + 1]
-        ap = pts[arc_rng[0] : arc_rng[1] + 1]
-        if len(lp) < 4 or len(ap) < 5:
-            continue
-        half = len(lp) // 2
-        core = lp[:half + 1] if ka == "line" else lp[half:]  # the end away from the joint
-        q = len(ap) // 5
-        centre = _centre_2d_fit(ap[q : len(ap) - q])
-        if centre is None or len(core) < 2:
-            continue
-        p0 = core.mean(axis=0)
-        _, _, vt = np.linalg.svd(core - p0, full_matrices=False)
-        d = vt[0]
-        foot = p0 + ((centre - p0) @ d) * d
-        lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
-        if hi < lo:
-            continue
-        cand = np.arange(lo, hi + 1)
-        k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
-        if k != c and _fits_kind(pts[a : k + 1], ka, tol, mx) and _fits_kind(pts[k : b + 1], kb, tol, mx):
-            cuts[i] = k  # only where both pieces still fit: noise can put the foot off
+    # Two passes: a cut blocked in the first (a piece would stop fitting) can move once its
+    # neighbours have; the second pass runs only if the first moved something.
+    for _ in range(2):
+        moved = [_move_cut(pts, cuts, kinds, i, tol, mx) for i in range(1, len(cuts) - 1)]
+        if not any(moved):
+            break
+
+
+def _move_cut(pts: np.ndarray, cuts: List[int], kinds: List[str], i: int, tol: float, mx: float) -> bool:
+    """One step of :func:`_move_tangent_cuts` for cut i; True if the cut moved."""
+    ka, kb = kinds[i - 1], kinds[i]
+    if {ka, kb} != {"line", "arc"}:
+        return False
+    a, c, b = cuts[i - 1], cuts[i], cuts[i + 1]
+    line_rng, arc_rng = ((a, c), (c, b)) if ka == "line" else ((c, b), (a, c))
+    lp = pts[line_rng[0] : line_rng[1] + 1]
+    ap = pts[arc_rng[0] : arc_rng[1] + 1]
+    if len(lp) < 4 or len(ap) < 5:
+        return False
+    half = len(lp) // 2
+    core = lp[:half + 1] if ka == "line" else lp[half:]  # the end away from the joint
+    q = len(ap) // 5
+    centre = _centre_2d_fit(ap[q : len(ap) - q])
+    if centre is None or len(core) < 2:
+        return False
+    p0 = core.mean(axis=0)
+    _, _, vt = np.linalg.svd(core - p0, full_matrices=False)
+    d = vt[0]
+    foot = p0 + ((centre - p0) @ d) * d
+    lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
+    if hi < lo:
+        return False
+    cand = np.arange(lo, hi + 1)
+    k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
+    if k != c and _fits_kind(pts[a : k + 1], ka, tol, mx) and _fits_kind(pts[k : b + 1], kb, tol, mx):
+        cuts[i] = k  # only where both pieces still fit: noise can put the foot off
+        return True
+    return False
 
 
 def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Piece]:
