@@ -467,8 +467,8 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
         # twice as far (then a short line fitted inside a small arc); the few vertices the
         # winner takes from its neighbour come back when the cut moves to the tangent point,
         # and lines hidden inside an arc-arc pair are cut out afterwards (_insert_lines).
-        if e_line == n - 1:
-            e, kind = e_line, "line"
+        if e_line == n - 1 or e_line - s + 1 >= 4 * min_piece:
+            e, kind = e_line, "line"  # (a straight stretch this long is a line whatever follows)
         else:
             # (three vertices always fit an arc unless collinear, and then the line wins anyway)
             e_arc = _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
