@@ -16,7 +16,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _prim, path_pieces, piece_curve
+from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _end_tangents, _line_fit, _prim, path_pieces, piece_curve
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
@@ -47,6 +47,8 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
         return pts[::-1] if at_start == to_junction else pts
 
     dirs: Dict[Tuple[int, int], np.ndarray] = {}
+    parent: Dict[int, int] = {}  # merged piece -> the piece that replaced it
+    through: Dict[int, List[int]] = {}  # junction -> pieces merged across it
     for j in list(at.keys()):
         while True:  # each pass merges two pieces or drops a pair: terminates
             cand = [(i, s) for i, s in at[j] if alive[i] and pieces[i][0][0] in ("line", "arc")]
@@ -80,13 +82,87 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
             ends.append([va, vb])
             alive.append(True)
             new = len(pieces) - 1
+            parent[i] = parent[k] = new
+            through.setdefault(j, []).append(new)
             at[j] = [e for e in at[j] if e[0] not in (i, k)]
             for v, side in ((va, 0), (vb, 1)):
                 if v >= 0:
                     lst = at.setdefault(v, [])
                     lst[:] = [e for e in lst if e[0] not in (i, k)]
                     lst.append((new, side))
+    _snap_to_through_curves(pieces, alive, at, parent, through)
     return [p for p, a in zip(pieces, alive) if a]
+
+
+def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
+    """The point of a line or arc fit nearest to p (None for other kinds)."""
+    kind, q, _ = fit
+    if kind == "line":
+        a, b = np.asarray(q["start"], dtype=np.float64), np.asarray(q["end"], dtype=np.float64)
+        d = b - a
+        den = float(d @ d)
+        t = 0.0 if den == 0 else min(1.0, max(0.0, float((p - a) @ d) / den))
+        return a + t * d
+    if kind == "arc":
+        c, n, x, r = q["center"], q["normal"], q["x_axis"], q["radius"]
+        y = np.cross(n, x)
+        w = p - c
+        t1 = float(q["angles"][1])
+        sgn, span = (1.0 if t1 >= 0 else -1.0), abs(t1)
+        phi = (sgn * float(np.arctan2(w @ y, w @ x))) % (2 * np.pi)  # along the arc's direction
+        if phi <= span:
+            th = sgn * phi
+        else:  # beyond the arc: its nearer end
+            th = t1 if phi - span < 2 * np.pi - phi else 0.0
+        return c + r * (np.cos(th) * x + np.sin(th) * y)
+    return None
+
+
+def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, through) -> None:
+    """Make curves ending at a junction that another curve now runs through end on it.
+
+    After a merge the through curve passes within tolerance of the junction vertex but not
+    exactly through it; the other pieces there get their end moved to the through curve's
+    nearest point and are refitted, so the curves still share that point exactly. Skipped
+    where two curves run through the same junction (a crossing).
+    """
+    def live(i: int) -> int:
+        seen = 0
+        while i in parent and seen <= len(pieces):  # parents only point forward: terminates
+            i = parent[i]
+            seen += 1
+        return i
+
+    for j, merged in through.items():
+        runs = {live(m) for m in merged}
+        if len(runs) != 1:
+            continue
+        t = runs.pop()
+        for i, side in at.get(j, []):
+            if not alive[i] or i == t:
+                continue
+            fit, sup = pieces[i]
+            end = sup[0] if side == 0 else sup[-1]
+            pnt = _closest_on(pieces[t][0], end)
+            if pnt is None or not np.all(np.isfinite(pnt)):
+                continue
+            sup = sup.copy()
+            if side == 0:
+                sup[0] = pnt
+            else:
+                sup[-1] = pnt
+            if fit[0] == "line":
+                pieces[i] = (_line_fit(sup), sup)
+            elif fit[0] == "arc":
+                f = _arc_fit(sup)
+                if f is not None:
+                    pieces[i] = (f, sup)
+            elif fit[0] == "bspline":
+                q = dict(fit[1])
+                c = np.array(q["control_points"], dtype=np.float64)
+                c[0 if side == 0 else -1] = pnt  # clamped ends: the end control point is the end
+                q["control_points"] = c
+                pieces[i] = ((fit[0], q, fit[2]), sup)
 
 
 def _line_paths(v: np.ndarray, paths: List[np.ndarray], tol: float, mx: float) -> np.ndarray:

@@ -92,6 +92,16 @@ def test_line_through_t_junction_is_one_curve():
     stem_curve = min(cs, key=lambda c: c.length)
     assert np.array_equal(stem_curve.start, bar[mid]) or np.array_equal(stem_curve.end, bar[mid])
     assert kinds(extract_curves(PWL(v, e), R, merge_junctions=False)) == ["line"] * 3
+    # a junction vertex off the merged line (noise): the stem is moved onto the line, so the
+    # two curves still meet exactly
+    v2 = v.copy()
+    v2[mid, 2] += 0.3 * L
+    cs = extract_curves(PWL(v2, e), R)
+    through, stem_curve = max(cs, key=lambda c: c.length), min(cs, key=lambda c: c.length)
+    a, b = through.start, through.end
+    end = stem_curve.start if np.linalg.norm(stem_curve.start - v2[mid]) < L else stem_curve.end
+    t = (end - a) @ (b - a) / ((b - a) @ (b - a))
+    assert np.linalg.norm(a + t * (b - a) - end) < 1e-12
 
 
 def test_circle_through_spoke_junctions_is_one_circle():
