@@ -16,7 +16,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _end_tangents, _line_fit, _prim, path_pieces, piece_curve
+from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _cross, _end_tangents, _prim, path_pieces, piece_curve
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
@@ -105,7 +105,7 @@ def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
         return a + t * d
     if kind == "arc":
         c, n, x, r = q["center"], q["normal"], q["x_axis"], q["radius"]
-        y = np.cross(n, x)
+        y = _cross(n, x)
         w = p - c
         t1 = float(q["angles"][1])
         sgn, span = (1.0 if t1 >= 0 else -1.0), abs(t1)
@@ -151,8 +151,8 @@ def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, 
                 sup[0] = pnt
             else:
                 sup[-1] = pnt
-            if fit[0] == "line":
-                pieces[i] = (_line_fit(sup), sup)
+            if fit[0] == "line":  # the chord of the new ends (residuals are not needed any more)
+                pieces[i] = (("line", {"start": sup[0], "end": sup[-1]}, fit[2]), sup)
             elif fit[0] == "arc":
                 f = _arc_fit(sup)
                 if f is not None:
