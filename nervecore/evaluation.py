@@ -25,7 +25,7 @@ from .pipeline import Result, from_grid
 from .transform import normalization_for
 
 __all__ = ["ShapeScore", "evaluate_shape", "evaluate", "summarise", "format_table", "perturb",
-           "network_predictor", "gt_predictor", "load_shapes"]
+           "network_predictor", "gt_predictor", "teacher_forced_grid", "load_shapes"]
 
 SPACING = 0.01  # the protocol's resampling step
 
@@ -76,6 +76,25 @@ def network_predictor(model) -> Predictor:
     return lambda points, curves: model.predict(points)
 
 
+def teacher_forced_grid(model, points, curves) -> NerveGrid:
+    """The model's orientation and point predictions on every GT occupied cube (the training
+    masks M_e = M_p), as a grid whose occupancy is the GT's: what the paper's C_e and D_p score."""
+    from .model import prepare_inputs, prepare_targets
+
+    inputs = prepare_inputs(points, model.config)
+    targets = prepare_targets(curves, inputs.transform, model.resolution)
+    out = model.predict_inputs(inputs, mask_e=targets.mask_e)
+    r = model.resolution
+    occ = targets.mask_e
+    grid = NerveGrid.empty(r)
+    grid.occupancy = occ.copy()
+    grid.orientation = np.asarray(out.orientation_prob).reshape(r, r, r, 3) >= model.config.threshold
+    local = np.clip(np.asarray(out.points, dtype=np.float64).reshape(r, r, r, 3)[occ], -1.0, 1.0)
+    grid.points[occ] = grid.local_to_grid(local, np.argwhere(occ))
+    grid.transform = inputs.transform
+    return grid
+
+
 def gt_predictor(resolution: int) -> Predictor:
     """An oracle that returns the ground-truth grid in the frame the network would use:
     it measures the post-processing alone, with no network."""
@@ -89,8 +108,14 @@ def gt_predictor(resolution: int) -> Predictor:
 
 
 def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], predict: Predictor,
-                   refine_options: Optional[dict] = None, curve_options: Optional[dict] = None) -> ShapeScore:
-    """Score one shape; ``predict(points, curves) -> NerveGrid`` is the network or the GT oracle."""
+                   refine_options: Optional[dict] = None, curve_options: Optional[dict] = None,
+                   teacher_forced: Optional[Predictor] = None) -> ShapeScore:
+    """Score one shape; ``predict(points, curves) -> NerveGrid`` is the network or the GT oracle.
+
+    ``teacher_forced(points, curves)``, when given, supplies the grid C_e and D_p are taken
+    from (the paper's masks, see :func:`teacher_forced_grid`); R_o and P_o always come from
+    ``predict``.
+    """
     score = ShapeScore(name)
     t0 = time.perf_counter()
     try:
@@ -106,8 +131,12 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
     norm = grid.transform
     try:
         gt_grid = encode([norm.to_grid(c) for c in curves], grid.resolution)
-        m = grid_metrics(grid, gt_grid, points=np.clip(norm.to_grid(points), -1, 1))
+        mask_o = np.clip(norm.to_grid(points), -1, 1)
+        m = grid_metrics(grid, gt_grid, points=mask_o)
         score.R_o, score.P_o, score.C_e, score.D_p = m.recall, m.precision, m.orientation_correct, m.point_distance
+        if teacher_forced is not None:
+            tf = grid_metrics(teacher_forced(points, curves), gt_grid, points=mask_o)
+            score.C_e, score.D_p = tf.orientation_correct, tf.point_distance
     except ValueError:
         pass  # GT curves outside the prediction's grid: grid metrics undefined for this shape
     if result.pwl.num_vertices == 0:

@@ -113,7 +113,7 @@ def surface_mask(points, resolution: int) -> np.ndarray:
 @dataclass(frozen=True)
 class GridMetrics:
     """R_o, P_o (occupancy recall/precision on M_o), C_e (cubes with all 3 flags right, on M_e),
-    D_p (mean Euclidean point error in the grid frame, on M_p)."""
+    D_p (mean Euclidean point error in the grid frame, on M_p = M_e)."""
 
     recall: float
     precision: float
@@ -133,8 +133,11 @@ def grid_metrics(
     """Compare a predicted grid with the ground truth under the paper's masks.
 
     M_o is ``occupancy_mask`` if given, else :func:`surface_mask` of the grid-frame input
-    ``points``, else the whole grid. M_e = M_p = the GT occupied cubes (the training masks);
-    orientation flags are compared only on faces whose both cubes lie in the grid.
+    ``points``, else the whole grid. M_e = M_p = the GT occupied cubes that the prediction
+    marks occupied too: a prediction has flags and points only there. For the paper's
+    figures, where the orientation and point decoders run on every GT cube (the training
+    masks), pass a prediction made with the GT occupancy as its mask
+    (:func:`nervecore.evaluation.teacher_forced_grid`); then M_e is every GT cube.
     Empty denominators give NaN rather than a misleading 0 or 1.
     """
     if pred.resolution != gt.resolution:
@@ -149,7 +152,7 @@ def grid_metrics(
     n_pred = np.count_nonzero(pred.occupancy & mo)
     recall = tp / n_gt if n_gt else float("nan")
     precision = tp / n_pred if n_pred else float("nan")
-    me = gt.occupancy
+    me = gt.occupancy & pred.occupancy
     n_e = np.count_nonzero(me)
     if n_e:
         same = np.all(pred.orientation[me] == gt.orientation[me], axis=1)

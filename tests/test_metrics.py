@@ -75,10 +75,10 @@ def test_grid_metrics_hand_example():
     m = metrics.grid_metrics(pred, gt)
     assert m.recall == pytest.approx(len(keep) / len(occ))
     assert m.precision == pytest.approx(len(keep) / (len(keep) + 1))
-    # no flags predicted: only cubes whose GT has no flags are right (none, for an x-line of r cubes
-    # except the first cube, which has no lower face crossing)
-    assert m.orientation_correct == pytest.approx(1 / len(occ))
-    assert m.point_distance == pytest.approx(0.01 * np.sqrt(3) / len(occ))
+    # C_e and D_p are taken where GT and prediction are both occupied (the kept half). No flags
+    # predicted: only a cube whose GT has no flags is right - the line's first cube.
+    assert m.orientation_correct == pytest.approx(1 / len(keep))
+    assert m.point_distance == pytest.approx(0.01 * np.sqrt(3) / len(keep))
     # M_o from input points: cubes far from the points do not count
     pts = gt.occupied_points()[:2]
     m2 = metrics.grid_metrics(pred, gt, points=pts)

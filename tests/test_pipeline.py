@@ -60,6 +60,20 @@ def test_extract_with_a_model(part, tiny_weights):
         extract(np.full((100, 3), np.nan), model=model)
 
 
+def test_teacher_forced_grid_scores_every_gt_cube(part, tiny_weights):
+    from nervecore.evaluation import evaluate_shape, network_predictor, teacher_forced_grid
+
+    model = nervecore.load_model("torch", tiny_weights)
+    tf = teacher_forced_grid(model, part.points, part.curves)
+    gt = gt_predictor(16)(part.points, part.curves)
+    assert np.array_equal(tf.occupancy, gt.occupancy) and tf.transform == gt.transform
+    local = tf.grid_to_local(tf.occupied_points(), tf.occupied_indices())
+    assert np.abs(local).max() <= 1 + 1e-9
+    score = evaluate_shape("plate", part.points, part.curves, network_predictor(model),
+                           teacher_forced=lambda p, c: teacher_forced_grid(model, p, c))
+    assert np.isfinite(score.C_e) and np.isfinite(score.D_p)
+
+
 def test_perturb_keeps_counts_and_scales_noise(part):
     pts = perturb(part.points, 32, noise=0.0, n_points=1000, seed=1)
     assert len(pts) == 1000 and np.all(np.isin(pts[:, 0], part.points[:, 0]))

@@ -43,7 +43,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from nervecore.cli import UsageError
     from nervecore.evaluation import (evaluate, format_table, gt_predictor, load_shapes, network_predictor,
-                                      scores_to_json, summarise)
+                                      scores_to_json, summarise, teacher_forced_grid)
     from nervecore.io import atomic_write
 
     if args.noise < 0:
@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.data.is_dir():
         raise FileNotFoundError(f"{args.data}: no such folder")
     shapes = load_shapes(args.data)
+    options = {}
     if args.gt:
         resolution, predict, label = args.resolution, gt_predictor(args.resolution), f"GT grid {args.resolution}^3"
     else:
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
         model = nervecore.load_model(args.backend, args.weights)
         resolution, predict, label = model.resolution, network_predictor(model), f"{args.backend} {model.resolution}^3"
+        options["teacher_forced"] = lambda points, curves: teacher_forced_grid(model, points, curves)
     if args.noise:
         label += f" n{args.noise:g}l"
     if args.points:
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  [{len(done)}/{len(shapes)}] {score.name}: {status}", flush=True)
 
     scores = evaluate(shapes, predict, noise=args.noise, n_points=args.points, resolution=resolution,
-                      seed=args.seed, progress=progress)
+                      seed=args.seed, progress=progress, **options)
     summary = summarise(scores)
     print(format_table(summary, label))
     if summary["failures"]:
