@@ -604,9 +604,12 @@ def _move_cut(pts: np.ndarray, cuts: List[int], kinds: List[str], i: int, tol: f
     centre = _centre_2d_fit(ap[q : len(ap) - q])
     if centre is None or len(core) < 2:
         return False
-    p0 = core.mean(axis=0)
-    _, _, vt = np.linalg.svd(core - p0, full_matrices=False)
-    d = vt[0]
+    p0 = core[0]
+    d = core[-1] - core[0]  # the line's direction: its core's chord
+    dn = float(np.sqrt(d @ d))
+    if not dn > 0:
+        return False
+    d = d / dn
     foot = p0 + ((centre - p0) @ d) * d
     lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
     if hi < lo:
