@@ -27,7 +27,7 @@ import numpy as np
 
 import nervecore
 from nervecore.curves import Curve
-from nervecore.extract import extract_curves
+from nervecore.curve_extraction import extract_curves
 from nervecore.fitting import fit_path
 from nervecore.grid import NerveGrid
 from nervecore.metrics import curve_distances, resample, resample_curves

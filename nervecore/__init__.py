@@ -12,9 +12,10 @@ imported only when asked for by name.
 from . import metrics
 from .curves import Curve
 from .encode import encode
-from .extract import extract_curves
+from .curve_extraction import extract_curves
 from .grid import NerveGrid
 from .model import Model, create_model, load_model
+from .pipeline import Result, extract, from_grid
 from .pwl import PWL, to_pwl
 from .refine import refine
 from .transform import Normalization, normalization_for
@@ -27,9 +28,12 @@ __all__ = [
     "NerveGrid",
     "Normalization",
     "PWL",
+    "Result",
     "create_model",
     "encode",
+    "extract",
     "extract_curves",
+    "from_grid",
     "load_model",
     "metrics",
     "normalization_for",

@@ -16,7 +16,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .curves import Curve
-from .extract import extract_curves
+from .curve_extraction import extract_curves
 from .grid import NerveGrid
 from .pwl import PWL, to_pwl
 from .refine import refine

@@ -12,7 +12,7 @@ import nervecore
 from nervecore.cli import main
 from nervecore.evaluation import evaluate, gt_predictor, perturb, summarise
 from nervecore.metrics import curve_distances, resample_curves
-from nervecore.pipeline import extract, from_grid
+from nervecore.pipeline import from_grid
 from nervecore.samples import plate_with_hole
 
 
@@ -50,14 +50,14 @@ def test_from_grid_maps_everything_back_to_the_input_frame(part):
 
 def test_extract_with_a_model(part, tiny_weights):
     model = nervecore.load_model("torch", tiny_weights)
-    result = extract(part.points, model=model)
+    result = nervecore.extract(part.points, model=model)
     assert result.grid.resolution == 16 and result.grid.occupancy_prob is not None
     if result.pwl.num_vertices:  # an untrained net may predict nothing; if it does, in the input frame
         lo, hi = part.points.min(0), part.points.max(0)
         pad = 2 * result.grid.cube_size / result.grid.transform.scale
         assert np.all(result.pwl.vertices >= lo - pad) and np.all(result.pwl.vertices <= hi + pad)
     with pytest.raises(ValueError):
-        extract(np.full((100, 3), np.nan), model=model)
+        nervecore.extract(np.full((100, 3), np.nan), model=model)
 
 
 def test_teacher_forced_grid_scores_every_gt_cube(part, tiny_weights):
