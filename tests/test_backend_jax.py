@@ -10,7 +10,6 @@ import importlib
 import subprocess
 import sys
 import textwrap
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from nervecore.model import (  # noqa: E402
     prepare_inputs,
     read_weights,
 )
+from .shapes import Shape, box_shape  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -41,29 +41,6 @@ njax = importlib.import_module("nervecore_jax")
 network = importlib.import_module("nervecore_jax.network")
 
 
-@dataclass
-class Shape:
-    points: np.ndarray
-    curves: list
-
-
-def box_shape(n: int = 2000, seed: int = 0, size=(2.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0)) -> Shape:
-    """Points on the surface of an axis-aligned box and its 12 edges as polylines."""
-    rng = np.random.default_rng(seed)
-    lo = np.asarray(offset, dtype=float)
-    hi = lo + np.asarray(size, dtype=float)
-    p = rng.uniform(lo, hi, (n, 3))
-    axis = rng.integers(0, 3, n)
-    side = rng.integers(0, 2, n)
-    p[np.arange(n), axis] = np.where(side, hi[axis], lo[axis])
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    edges = [
-        np.linspace(corners[i], corners[j], 16)
-        for i in range(8)
-        for j in range(i + 1, 8)
-        if np.count_nonzero(corners[i] != corners[j]) == 1
-    ]
-    return Shape(p, edges)
 
 
 def tiny(**config) -> Model:

@@ -5,7 +5,6 @@ Runs when both frameworks are installed (CI installs both), skips otherwise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ pytest.importorskip("jax")
 pytest.importorskip("optax")
 
 from nervecore.model import create_model, load_model, prepare_inputs  # noqa: E402
+from .shapes import box_shape  # noqa: E402
 
 ATOL = 1e-4  # the issue's tolerance on probabilities and cube-local points (float32)
 
@@ -25,23 +25,6 @@ CONFIGS = {
 }
 
 
-@dataclass
-class Shape:
-    points: np.ndarray
-    curves: list
-
-
-def box_shape(n: int, seed: int, size=(2.0, 1.0, 1.0)) -> Shape:
-    """Points on the surface of an axis-aligned box and its 12 edges as polylines."""
-    rng = np.random.default_rng(seed)
-    hi = np.asarray(size, dtype=float)
-    p = rng.uniform(0, hi, (n, 3))
-    axis = rng.integers(0, 3, n)
-    p[np.arange(n), axis] = np.where(rng.integers(0, 2, n), hi[axis], 0.0)
-    corners = np.array([[x, y, z] for x in (0, hi[0]) for y in (0, hi[1]) for z in (0, hi[2])])
-    edges = [np.linspace(corners[i], corners[j], 16) for i in range(8) for j in range(i + 1, 8)
-             if np.count_nonzero(corners[i] != corners[j]) == 1]
-    return Shape(p, edges)
 
 
 def max_differences(a, b, x) -> dict:
