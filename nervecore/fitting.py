@@ -51,6 +51,10 @@ FIT_DEFAULTS = {
     # arc fitted to jittered points is off by ~10 degrees); a chain whose pieces meet at kinks
     # is a freeform curve cut into primitives by the greedy fit, and becomes one B-spline.
     "smooth_angle": 22.5,
+    # An arc turning by less than this and bowing from its chord by less than fit_max is a
+    # line: learned grids bend long straight edges by ~half a cube, i.e. turns of a few
+    # degrees (4 degrees over 28 cubes); real fillets and arcs turn far more.
+    "flat_turn": 20.0,
     "degree": 2,  # B-spline degree (the paper's "order 3")
     # False: one curve per path (line / circle / arc / B-spline), no primitive splitting -
     # the plain path search of the paper, kept as a baseline.
@@ -398,12 +402,31 @@ def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: floa
 Piece = Tuple[_Fit, np.ndarray]
 
 
-def _prim(pts: np.ndarray, tol: float, mx: float) -> Optional[_Fit]:
-    """The simplest primitive (line, then arc) within tolerance, or None."""
+def _prim(pts: np.ndarray, tol: float, mx: float, flat_turn: float = FIT_DEFAULTS["flat_turn"]) -> Optional[_Fit]:
+    """The simplest primitive (line, then arc) within tolerance, or None.
+
+    A flat arc - it turns by less than ``flat_turn`` degrees and bows away from its chord by
+    less than ``mx``, the largest deviation the fit tolerance calls noise - cannot be told
+    from a line at this tolerance: the line is returned. Learned grids bend long straight edges
+    by about half a cube (arcs of radii far beyond the part, turning a few degrees); fillets
+    and other real arcs turn much more and stay arcs.
+    """
     f = _line_fit(pts)
     if _ok(f[2], tol, mx):
         return f
-    return _arc_fit(pts, tol, mx)
+    arc = _arc_fit(pts, tol, mx)
+    if arc is not None and arc[0] == "arc" and _is_flat(arc[1], mx, flat_turn):
+        return f
+    return arc
+
+
+def _is_flat(params: dict, mx: float, turn_deg: float) -> bool:
+    turn = abs(float(params["angles"][1] - params["angles"][0]))
+    sagitta = float(params["radius"]) * (1.0 - np.cos(min(turn, np.pi) / 2.0))
+    return turn <= np.radians(turn_deg) and sagitta <= mx
+
+
+
 
 
 def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:

@@ -219,3 +219,19 @@ def test_dev_set_postprocessing_scores(abc_dev_dir):
     rows = bench.run(shapes, 64, [0], repeats=1)
     assert np.mean(rows[("clean", "refined")]["f1"]) > np.mean(rows[("clean", "baseline")]["f1"])
     assert np.mean(rows[("corrupted", "refined")]["f1"]) > 0.75
+
+
+def test_a_slightly_bowed_long_edge_is_a_line_and_a_fillet_stays_an_arc():
+    from nervecore.fitting import fit_path
+
+    r = 32
+    l = 2.0 / r
+    t = np.linspace(0, 1, 29)
+    # a straight edge 28 cubes long whose points bow by half a cube (what learned grids do)
+    bowed = np.stack([t * 28 * l - 0.9, 0.5 * l * np.sin(np.pi * t), np.zeros_like(t)], axis=1)
+    curves = fit_path(bowed, closed=False, resolution=r)
+    assert [c.kind for c in curves] == ["line"]
+    # a quarter-circle fillet of radius 2 cubes bows by 0.6 cube too, but turns 90 degrees
+    a = np.linspace(0, np.pi / 2, 7)
+    fillet = np.stack([2 * l * np.cos(a), 2 * l * np.sin(a), np.zeros_like(a)], axis=1)
+    assert [c.kind for c in fit_path(fillet, closed=False, resolution=r)] == ["arc"]
