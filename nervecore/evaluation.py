@@ -3,7 +3,9 @@
 Protocol (the dev set's README, as PI3DETR and the paper): run the pipeline on the points as
 given, outputs in that frame; resample every curve (ground truth, each PWL edge, each fitted
 curve) every 0.01 along its arc length keeping its last point; CD / HD per shape; mean over
-shapes; a shape with no output is a failure, listed and left out of the means.
+shapes; a shape with no output is a failure, listed and left out of the means. PWL scores are
+of the grid's decoded PWL graph (what the paper and PI3DETR report as NerVE's PWL curves),
+parametric scores of the refined, fitted curves.
 Stress tests: Gaussian noise with sigma in cube edges of the network's grid, and
 resampling to fewer points (seeded).
 """
@@ -139,10 +141,12 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
             score.C_e, score.D_p = tf.orientation_correct, tf.point_distance
     except ValueError:
         pass  # GT curves outside the prediction's grid: grid metrics undefined for this shape
-    if result.pwl.num_vertices == 0:
+    if result.raw_pwl.num_vertices == 0:
         score.failed, score.error = True, "no output"
         return score
-    score.pwl_cd, score.pwl_hd = curve_distances(result.pwl.sample(SPACING), gt_pts)
+    # "PWL" is the grid's own PWL graph, as the paper and PI3DETR score NerVE's PWL curves;
+    # "param" is the end product, after refinement and fitting.
+    score.pwl_cd, score.pwl_hd = curve_distances(result.raw_pwl.sample(SPACING), gt_pts)
     score.curves = len(result.curves)
     if result.curves:
         score.param_cd, score.param_hd = curve_distances(curve_points(result.curves), gt_pts)
