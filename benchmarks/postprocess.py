@@ -29,7 +29,7 @@ import nervecore
 from nervecore.curves import Curve
 from nervecore.curve_extraction import extract_curves
 from nervecore.fitting import fit_path
-from nervecore.grid import NerveGrid
+from nervecore.grid import NerveGrid, lower_neighbour_occupied
 from nervecore.metrics import curve_distances, resample, resample_curves
 from nervecore.pwl import PWL, to_pwl
 from nervecore.refine import refine
@@ -73,22 +73,10 @@ def corrupt(grid: NerveGrid, seed: int, drop: float = 0.03, spurs: float = 0.02,
                 ori[tuple(upper) + (axis,)] = True
                 break
     # flags are valid only between occupied cubes
-    for axis in range(3):
-        lower = np.roll(occ, 1, axis=axis)
-        sl = [slice(None)] * 3
-        sl[axis] = 0
-        lower[tuple(sl)] = False
-        ori[..., axis] &= occ & lower
+    ori &= occ[..., None] & lower_neighbour_occupied(occ)
     # 3. flip faces between occupied neighbours
-    faces = []
-    for axis in range(3):
-        lower = np.roll(occ, 1, axis=axis)
-        sl = [slice(None)] * 3
-        sl[axis] = 0
-        lower[tuple(sl)] = False
-        f = np.argwhere(occ & lower)
-        faces.append(np.concatenate([f, np.full((len(f), 1), axis)], axis=1))
-    faces = np.concatenate(faces)
+    faces = np.argwhere(occ[..., None] & lower_neighbour_occupied(occ))  # (i, j, k, axis) rows
+    faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0], faces[:, 3]))]  # axis-major, as seeded before
     if len(faces):
         pick = faces[rng.choice(len(faces), size=int(round(flips * len(faces))), replace=False)]
         ori[tuple(pick.T)] ^= True

@@ -29,7 +29,7 @@ import numpy as np
 
 from .grid import NerveGrid
 
-__all__ = ["encode", "check_curves"]
+__all__ = ["encode", "check_curves", "check_finite_polylines", "as_polylines"]
 
 # Pieces shorter than this (grid units) carry no direction or length worth keeping: they are
 # numerical slivers at plane crossings, or zero-length segments (repeated points).
@@ -40,11 +40,11 @@ _CLOSED_TOL = 1e-7
 _BOUNDS_TOL = 1e-9
 
 
-def check_curves(curves) -> list[np.ndarray]:
-    """Validate polylines: each a finite (n, 3) array with n >= 1 inside [-1, 1]^3.
+def as_polylines(curves) -> list[np.ndarray]:
+    """Polylines as float64 copies, each an (n, 3) array with n >= 1, in any frame.
 
-    Returns float64 copies (coordinates within float noise of the boundary are clipped onto it).
-    Raises ``ValueError`` naming the curve and the problem.
+    Accepts a sequence of arrays or one (C, n, 3) array; raises ``ValueError`` naming the
+    curve and the problem (shape, emptiness, non-numbers). Values are checked by the callers.
     """
     if isinstance(curves, np.ndarray):
         if curves.ndim == 3 and curves.shape[-1] == 3:
@@ -71,15 +71,37 @@ def check_curves(curves) -> list[np.ndarray]:
         if len(arr) == 0:
             raise ValueError(f"curve {i}: is empty (needs at least one point)")
         out.append(arr)
+    return out
+
+
+def _first_nonfinite(polys: list[np.ndarray]) -> None:
+    for i, arr in enumerate(polys):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"curve {i}: contains NaN or inf")
+
+
+def check_finite_polylines(curves) -> list[np.ndarray]:
+    """:func:`as_polylines`, and no NaN/inf anywhere (``ValueError`` naming the curve)."""
+    out = as_polylines(curves)
+    if out and not np.all(np.isfinite(np.concatenate(out))):
+        _first_nonfinite(out)
+    return out
+
+
+def check_curves(curves) -> list[np.ndarray]:
+    """Validate grid-frame polylines: each a finite (n, 3) array with n >= 1 inside [-1, 1]^3.
+
+    Returns float64 copies (coordinates within float noise of the boundary are clipped onto it).
+    Raises ``ValueError`` naming the curve and the problem.
+    """
+    out = as_polylines(curves)
     if not out:
         return out
     # Value checks on all curves at once; find the culprit only when something is wrong.
     allp = np.concatenate(out)
     worst = np.abs(allp).max()  # NaN propagates, inf is large: one reduction catches both
     if not worst <= 1.0 + _BOUNDS_TOL:
-        for i, arr in enumerate(out):
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"curve {i}: contains NaN or inf")
+        _first_nonfinite(out)
         for i, arr in enumerate(out):
             w = float(np.abs(arr).max())
             if w > 1.0 + _BOUNDS_TOL:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .transform import Normalization
 
-__all__ = ["NerveGrid", "cube_size", "cube_index", "cube_centers"]
+__all__ = ["NerveGrid", "cube_size", "cube_index", "cube_centers", "lower_neighbour_occupied"]
 
 _FORMAT = "nervecore.grid"
 _VERSION = 1
@@ -37,6 +37,17 @@ def cube_index(points: np.ndarray, resolution: int) -> np.ndarray:
 def cube_centers(indices: np.ndarray, resolution: int) -> np.ndarray:
     """Grid-frame centres (..., 3) of the cubes with integer ``indices`` (..., 3)."""
     return (np.asarray(indices, dtype=np.float64) + 0.5) * cube_size(resolution) - 1.0
+
+
+def lower_neighbour_occupied(occupancy: np.ndarray) -> np.ndarray:
+    """(r, r, r, 3) bool: along each axis, is the cube's lower neighbour occupied (False on the
+    grid's lower boundary)? A face flag is valid only where this and the cube itself are."""
+    occ = np.asarray(occupancy, dtype=bool)
+    out = np.zeros(occ.shape + (3,), dtype=bool)
+    out[1:, :, :, 0] = occ[:-1, :, :]
+    out[:, 1:, :, 1] = occ[:, :-1, :]
+    out[:, :, 1:, 2] = occ[:, :, :-1]
+    return out
 
 
 def _check_array(name: str, value, shape: tuple, kind: str) -> np.ndarray:
@@ -150,13 +161,12 @@ class NerveGrid:
         ``atol`` is in units of the cube edge.
         """
         occ = self.occupancy
+        lower = lower_neighbour_occupied(occ)
         for axis in range(3):
             flags = self.orientation[..., axis]
-            lower = np.take(flags, 0, axis=axis)
-            if lower.any():
+            if np.take(flags, 0, axis=axis).any():
                 raise ValueError(f"orientation flag on axis {axis} at the grid boundary (no lower neighbour)")
-            upper = np.roll(occ, 1, axis=axis)
-            bad = flags & ~(occ & upper)
+            bad = flags & ~(occ & lower[..., axis])
             if bad.any():
                 where = tuple(int(v) for v in np.argwhere(bad)[0])
                 raise ValueError(f"orientation flag on axis {axis} at cube {where} joins an unoccupied cube")

@@ -37,7 +37,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .grid import NerveGrid, cube_index
+from .grid import NerveGrid, cube_index, lower_neighbour_occupied
 from .metrics import surface_mask
 from .transform import Normalization, normalization_for
 
@@ -413,23 +413,9 @@ def prepare_targets(curves, transform: Normalization, resolution: int) -> Target
 
 def check_curves_input(curves) -> List[np.ndarray]:
     """Curves as a list of finite (n, 3) float64 polylines (before normalisation)."""
-    if isinstance(curves, np.ndarray) and curves.ndim == 3 and curves.shape[-1] == 3:
-        curves = list(curves)
-    if isinstance(curves, np.ndarray) and curves.ndim == 2:
-        raise ValueError(f"curves must be a sequence of (n, 3) polylines, got one array of shape {curves.shape}")
-    try:
-        items = list(curves)
-    except TypeError:
-        raise ValueError(f"curves must be a sequence of (n, 3) polylines, got {type(curves).__name__}") from None
-    out = []
-    for i, c in enumerate(items):
-        arr = np.asarray(c, dtype=np.float64)
-        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
-            raise ValueError(f"curve {i} must be a non-empty (n, 3) array, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"curve {i} contains NaN or inf")
-        out.append(arr)
-    return out
+    from .encode import check_finite_polylines
+
+    return check_finite_polylines(curves)
 
 
 def lower_neighbours(flat: np.ndarray, resolution: int) -> np.ndarray:
@@ -458,13 +444,7 @@ def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: f
     local = np.asarray(outputs.points, dtype=np.float64).reshape(r, r, r, 3)
     occ_p = np.where(inputs.mask_o, occ_p, 0.0)
     occ = occ_p >= threshold
-    ori = ori_p >= threshold
-    for axis in range(3):
-        lower = np.roll(occ, 1, axis=axis)
-        sl = [slice(None)] * 3
-        sl[axis] = 0
-        lower[tuple(sl)] = False
-        ori[..., axis] &= occ & lower
+    ori = (ori_p >= threshold) & occ[..., None] & lower_neighbour_occupied(occ)
     grid = NerveGrid.empty(r)
     grid.occupancy = occ
     grid.orientation = ori
