@@ -171,10 +171,11 @@ def test_registry_errors(monkeypatch, tmp_path):
         create_model("fake2")
 
 
-def test_load_model_without_weights_is_a_clear_error():
-    if default_weights_path(32).is_file():
-        pytest.skip("packaged default weights exist")
+def test_load_model_without_weights_is_a_clear_error(tmp_path, monkeypatch):
     pytest.importorskip("torch")
+    import nervecore.model as model_module
+
+    monkeypatch.setattr(model_module, "_WEIGHTS_DIR", tmp_path)  # a checkout without the weights
     with pytest.raises(FileNotFoundError, match="no packaged default weights.*default-r32.npz"):
         load_model("torch")
 
