@@ -140,6 +140,16 @@ def test_extract_command(tmp_path, part, tiny_weights, capsys):
     bad = tmp_path / "bad.xyz"
     bad.write_text("1 2 3\n4 5 nan\n" * 50)
     assert main(["extract", str(bad), "-o", str(tmp_path / "z.json"), "--weights", str(tiny_weights)]) == 2
+    few = tmp_path / "few.xyz"
+    np.savetxt(few, part.points[:10])
+    assert main(["extract", str(few), "-o", str(tmp_path / "f.json"), "--weights", str(tiny_weights)]) == 2
+    assert "need at least 64" in capsys.readouterr().err
+    junk = tmp_path / "junk.ply"
+    junk.write_text("garbage")
+    assert main(["extract", str(junk), "-o", str(tmp_path / "g.json"), "--weights", str(tiny_weights)]) == 2
+    assert "not a PLY file" in capsys.readouterr().err
+    assert main(["extract", str(src), "-o", str(tmp_path / "h.json"), "--backend", "nope"]) == 2
+    assert "unknown backend" in capsys.readouterr().err
     assert main(["extract", str(src), "--weights", str(tiny_weights), "--format", "obj"]) == 0
     assert (tmp_path / "part.curves.obj").is_file()
     del err
