@@ -242,26 +242,24 @@ def fit_arc(pts: np.ndarray) -> Tuple[Optional[Curve], np.ndarray]:
     the result is a circle through that point. Returns (None, inf) for degenerate input.
     """
     pts = np.asarray(pts, dtype=np.float64)
-    f = _arc_fit(pts)
-    if f is None:
-        return None, np.full(len(pts), np.inf)
-    try:
-        return _curve(f), f[2]
-    except ValueError:
-        return None, np.full(len(pts), np.inf)
+    return _as_result(_arc_fit(pts), len(pts))
 
 
 def fit_circle(pts: np.ndarray) -> Tuple[Optional[Curve], np.ndarray]:
     """Free 3D circle through a closed loop (last point = first): PCA plane, algebraic
     (Kasa) 2D fit, mapped back; it starts at the loop's first vertex."""
     pts = np.asarray(pts, dtype=np.float64)
-    f = _circle_fit(pts)
-    if f is None:
-        return None, np.full(len(pts), np.inf)
-    try:
-        return _curve(f), f[2]
-    except ValueError:
-        return None, np.full(len(pts), np.inf)
+    return _as_result(_circle_fit(pts), len(pts))
+
+
+def _as_result(f: Optional[_Fit], n: int) -> Tuple[Optional[Curve], np.ndarray]:
+    """(Curve, residuals) of a fit, or (None, inf residuals) when it failed or is degenerate."""
+    if f is not None:
+        try:
+            return _curve(f), f[2]
+        except ValueError:
+            pass
+    return None, np.full(n, np.inf)
 
 
 def _chord_params(pts: np.ndarray) -> np.ndarray:
