@@ -12,6 +12,7 @@ path's vertices to it is below ``fit_tol * l`` and the largest below ``fit_max *
 
 from __future__ import annotations
 
+import math
 from typing import List, Optional, Tuple
 
 import numpy as np
@@ -20,6 +21,7 @@ from scipy.sparse import csr_matrix, identity
 from scipy.sparse.linalg import spsolve
 
 from .curves import Curve
+from .chain_fits import ChainFits
 
 __all__ = [
     "FIT_DEFAULTS",
@@ -115,34 +117,43 @@ def _line_fit(pts: np.ndarray) -> _Fit:
 
 def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
     """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc.
-    Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks)."""
-    if len(pts) < 3:
+    Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks).
+
+    The hot path of the segmentation: scalars are Python floats (``math``), and the per-vertex
+    work is a handful of NumPy calls (one projection, one rotation, the residuals, the angles).
+    """
+    n = len(pts)
+    if n < 3:
         return None
     a = pts[0]
     P = pts - a
-    chord = P[-1]
-    L = float(np.sqrt(chord @ chord))
+    c0, c1, c2 = P[-1].tolist()
+    L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     size = float(np.abs(P).max())
     if not size > 0:
         return None
     if L > 1e-9 * size:
-        e1 = chord / L
-        u2, u3 = _perp_basis(e1)
-        X = P @ np.stack([e1, u2, u3], axis=1)  # coordinates along the chord and across it
-        x, y2, y3 = X[:, 0], X[:, 1], X[:, 2]
+        e1 = (c0 / L, c1 / L, c2 / L)
+        u2, u3 = _perp_basis_floats(e1)
+        # coordinates along the chord (x) and across it (y2, y3)
+        X = P @ np.array([[e1[0], u2[0], u3[0]], [e1[1], u2[1], u3[1]], [e1[2], u2[2], u3[2]]])
+        x, Y = X[:, 0], X[:, 1:]
         # Plane through the chord best fitting the vertices: the dominant direction of the
         # vertices' offsets across the chord (2x2 eigenproblem in closed form).
-        phi = 0.5 * np.arctan2(2.0 * float(y2 @ y3), float(y2 @ y2 - y3 @ y3))
-        cp, sp = np.cos(phi), np.sin(phi)
-        m = cp * u2 + sp * u3
-        normal = _cross(e1, m)
-        y, h = cp * y2 + sp * y3, cp * y3 - sp * y2
+        (g22, g23), (_, g33) = (Y.T @ Y).tolist()
+        phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
+        cp, sp = math.cos(phi), math.sin(phi)
+        YH = Y @ np.array([[cp, -sp], [sp, cp]])
+        y, h = YH[:, 0], YH[:, 1]  # in the plane across the chord, and out of it
+        m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
+        normal = np.array(_cross_floats(e1, m))
         syy = float(y @ y)
-        if not syy > 1e-18 * size * size * len(pts):
+        if not syy > 1e-18 * size * size * n:
             return None
         # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
         k = float(y @ (x * x - L * x + y * y)) / (2.0 * syy)
         cx, cy = 0.5 * L, k
+        e1, m = np.array(e1), np.array(m)
     else:
         c0 = P.mean(axis=0)
         w, vec = np.linalg.eigh((P - c0).T @ (P - c0))
@@ -156,16 +167,21 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
         except np.linalg.LinAlgError:
             return None
         cx, cy = -0.5 * float(sol[0]), -0.5 * float(sol[1])
-    radius = float(np.hypot(cx, cy))
-    if not (np.isfinite(radius) and radius > 0):
+    radius = math.hypot(cx, cy)
+    if not (math.isfinite(radius) and radius > 0):
         return None
     dx, dy = x - cx, y - cy
-    rho = np.sqrt(dx * dx + dy * dy)
-    res = np.sqrt(h * h + (rho - radius) ** 2)
-    if not _ok(res, tol, mx):
+    t = np.hypot(dx, dy) - radius
+    r2 = h * h + t * t
+    if mx < np.inf and float(r2.max()) > mx * mx:
         return None
-    th = _angles(dx, dy)
+    if tol < np.inf and float(r2.sum()) > tol * tol * n:
+        return None
+    # unwrapped polar angle of every vertex relative to the first one (th[0] = 0)
+    ang = np.arctan2(dy, dx)
+    th = np.cumsum((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi)
     end = float(th[-1])
+    res = np.sqrt(r2)
     center = a + cx * e1 + cy * m
     x_axis = (a - center) / radius
     if L <= 1e-9 * size:
@@ -177,11 +193,34 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
                           "angles": [0.0, 2 * np.pi]}, res
     if not (0 < abs(end) < 2 * np.pi - 1e-6):
         return None
-    span = np.sign(end) * th  # vertices must progress along the arc, not double back past its ends
-    if span.min() < -0.25 * abs(end) or span.max() > 1.25 * abs(end):
+    # vertices must progress along the arc, not double back past its ends
+    lo, hi = min(0.0, float(th.min())), max(0.0, float(th.max()))
+    smin, smax = (lo, hi) if end > 0 else (-hi, -lo)
+    if smin < -0.25 * abs(end) or smax > 1.25 * abs(end):
         return None
     return "arc", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis,
                    "angles": [0.0, end]}, res
+
+
+def _cross_floats(a, b) -> Tuple[float, float, float]:
+    """Cross product of two 3-vectors given as Python floats."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _perp_basis_floats(d) -> Tuple[Tuple[float, float, float], Tuple[float, float, float]]:
+    """:func:`_perp_basis` on Python floats: two unit vectors orthogonal to unit ``d``
+    (crossed with the axis ``d`` is least aligned with; ties go to the first, as np.argmin)."""
+    d0, d1, d2 = d
+    a0, a1, a2 = abs(d0), abs(d1), abs(d2)
+    if a0 <= a1 and a0 <= a2:  # d x (1, 0, 0)
+        e2 = (0.0, d2, -d1)
+    elif a1 <= a2:  # d x (0, 1, 0)
+        e2 = (-d2, 0.0, d0)
+    else:  # d x (0, 0, 1)
+        e2 = (d1, -d0, 0.0)
+    s = math.sqrt(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2])
+    e2 = (e2[0] / s, e2[1] / s, e2[2] / s)
+    return e2, _cross_floats(d, e2)
 
 
 def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
@@ -432,32 +471,21 @@ def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
     return c.kind, dict(c.params, _closed=c.closed), np.zeros(len(pts))
 
 
-def _longest(pts: np.ndarray, s: int, fits, lo: int, step: int = 1) -> int:
-    """Largest e (<= len - 1) with fits(pts[s:e + 1]), by doubling (from ``step``) then
-    bisection; assumes pts[s:lo + 1] fits. The doubling stops at the path end and the
-    bisection halves a finite interval, so both loops terminate."""
-    n = len(pts)
-    if lo >= n - 1:
-        return n - 1
-    step = max(1, int(step))
-    good, bad = lo, n
-    while True:
-        e = min(n - 1, lo + step)
-        if fits(pts[s : e + 1]):
-            good = e
-            if e == n - 1:
-                return e
-            step *= 2
-        else:
-            bad = e
-            break
-    while bad - good > 1:
-        mid = (good + bad) // 2
-        if fits(pts[s : mid + 1]):
-            good = mid
-        else:
-            bad = mid
-    return good
+def _chain_fits(pts: np.ndarray, tol: float, mx: float, flat_turn: float) -> ChainFits:
+    """The memoised line / arc tests of one chain (see :mod:`nervecore.chain_fits`)."""
+
+    def single_line(p: np.ndarray) -> bool:
+        return _ok(_line_fit(p)[2], tol, mx)
+
+    def single_arc(p: np.ndarray) -> Optional[Tuple[float, float]]:
+        f = _arc_fit(p, tol, mx)
+        if f is None:
+            return None
+        if f[0] == "circle":  # a range from a vertex back to itself: never a flat arc
+            return np.inf, float(f[1]["radius"])
+        return abs(float(f[1]["angles"][1])), float(f[1]["radius"])
+
+    return ChainFits(pts, mx, flat_turn, single_line, single_arc)
 
 
 def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> Optional[List[int]]:
@@ -466,23 +494,17 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
     ``whole_tried``: the caller already knows no single primitive fits the whole chain."""
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
     n = len(pts)
-    if not whole_tried and _prim(pts, tol, mx) is not None:
+    if not whole_tried and _prim(pts, tol, mx, o["flat_turn"]) is not None:
         return [0, n - 1]
     min_piece = max(2, int(o["min_piece"]))
     if n < 2 * min_piece:
         return None
-
-    def line_ok(p):
-        return _ok(_line_fit(p)[2], tol, mx)
-
-    def arc_ok(p):
-        return _arc_fit(p, tol, mx) is not None
-
+    fits = _chain_fits(pts, tol, mx, o["flat_turn"])
     cuts = [0]
     kinds: List[str] = []
     s = 0
     while s < n - 1:  # s strictly increases every pass: terminates
-        e_line = _longest(pts, s, line_ok, s + 1, min_piece)
+        e_line = fits.longest("line", s, s + 1, min_piece)
         # An arc of large radius also fits a line and then runs on into the next fillet, so a
         # line long enough to be one (min_piece vertices) wins unless the arc reaches more than
         # twice as far (then a short line fitted inside a small arc); the few vertices the
@@ -492,7 +514,7 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
             e, kind = e_line, "line"  # (a straight stretch this long is a line whatever follows)
         else:
             # (three vertices always fit an arc unless collinear, and then the line wins anyway)
-            e_arc = _longest(pts, s, arc_ok, min(s + 2, n - 1), min_piece)
+            e_arc = fits.longest("arc", s, min(s + 2, n - 1), min_piece)
             if e_line - s + 1 >= min_piece and 2 * (e_line - s) >= e_arc - s:
                 e, kind = e_line, "line"
             else:
@@ -502,19 +524,18 @@ def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
         cuts.append(e)
         kinds.append(kind)
         s = e
-    _merge_neighbours(pts, cuts, kinds, tol, mx)
-    if _insert_lines(pts, cuts, kinds, tol, mx, min_piece):
+    _merge_neighbours(fits, cuts, kinds)
+    if _insert_lines(fits, cuts, kinds, min_piece):
         # arcs left on both sides of an inserted line may now be one arc with their other
         # neighbour; never merge the line back (an arc absorbs a short tangent line)
-        _merge_neighbours(pts, cuts, kinds, tol, mx, only="arc")
+        _merge_neighbours(fits, cuts, kinds, only="arc")
     if "line" not in kinds and len(kinds) > 1:
         return None  # tangent-continuous arcs of different radii and no line: freeform
-    _move_tangent_cuts(pts, cuts, kinds, tol, mx)
+    _move_tangent_cuts(fits, cuts, kinds)
     return cuts
 
 
-def _merge_neighbours(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float,
-                      only: Optional[str] = None) -> None:
+def _merge_neighbours(fits: ChainFits, cuts: List[int], kinds: List[str], only: Optional[str] = None) -> None:
     """Merge neighbouring pieces whose union is still one primitive, in place (greedy growth
     can stop early on noise); with ``only``, just pairs of that kind."""
     i = 0
@@ -522,16 +543,15 @@ def _merge_neighbours(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: f
         if only is not None and not (kinds[i] == only and kinds[i + 1] == only):
             i += 1
             continue
-        f = _prim(pts[cuts[i] : cuts[i + 2] + 1], tol, mx)
-        if f is not None:
+        kind = fits.prim_kind(cuts[i], cuts[i + 2])
+        if kind is not None:
             del cuts[i + 1]
-            kinds[i : i + 2] = [f[0]]
+            kinds[i : i + 2] = [kind]
         else:
             i += 1
 
 
-def _insert_lines(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float,
-                  min_piece: int) -> bool:
+def _insert_lines(fits: ChainFits, cuts: List[int], kinds: List[str], min_piece: int) -> bool:
     """Look for a short line hidden between two arcs, in place; True if any was found.
 
     Greedy growth lets an arc run over a short straight between two fillets (a slot's short
@@ -550,13 +570,12 @@ def _insert_lines(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float
         q = a + 1
         for p in range(a, b):
             q = max(q, p + 1)
-            while q + 1 <= b and _ok(_line_fit(pts[p : q + 2])[2], tol, mx):
+            while q + 1 <= b and fits.line(p, q + 1):
                 q += 1
             if q - p + 1 > best[0]:
                 best = (q - p + 1, p, q)
         length, p, q = best
-        if (length >= min_piece and p - a >= 2 and b - q >= 2
-                and _arc_fit(pts[a : p + 1], tol, mx) is not None and _arc_fit(pts[q : b + 1], tol, mx) is not None):
+        if length >= min_piece and p - a >= 2 and b - q >= 2 and fits.arc(a, p) and fits.arc(q, b):
             cuts[i + 1 : i + 2] = [p, q]
             kinds[i : i + 2] = ["arc", "line", "arc"]
             found = True
@@ -585,13 +604,7 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
     return c0 - 0.5 * sol[0] * e1 - 0.5 * sol[1] * e2
 
 
-def _fits_kind(pts: np.ndarray, kind: str, tol: float, mx: float) -> bool:
-    if kind == "line":
-        return _ok(_line_fit(pts)[2], tol, mx)
-    return _arc_fit(pts, tol, mx) is not None
-
-
-def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: float, mx: float) -> None:
+def _move_tangent_cuts(fits: ChainFits, cuts: List[int], kinds: List[str]) -> None:
     """Move each line/arc cut to the tangent point (in place).
 
     Greedy growth lets an arc run a few vertices into the next line (and the other way), so
@@ -603,13 +616,14 @@ def _move_tangent_cuts(pts: np.ndarray, cuts: List[int], kinds: List[str], tol: 
     # Two passes: a cut blocked in the first (a piece would stop fitting) can move once its
     # neighbours have; the second pass runs only if the first moved something.
     for _ in range(2):
-        moved = [_move_cut(pts, cuts, kinds, i, tol, mx) for i in range(1, len(cuts) - 1)]
+        moved = [_move_cut(fits, cuts, kinds, i) for i in range(1, len(cuts) - 1)]
         if not any(moved):
             break
 
 
-def _move_cut(pts: np.ndarray, cuts: List[int], kinds: List[str], i: int, tol: float, mx: float) -> bool:
+def _move_cut(fits: ChainFits, cuts: List[int], kinds: List[str], i: int) -> bool:
     """One step of :func:`_move_tangent_cuts` for cut i; True if the cut moved."""
+    pts = fits.pts
     ka, kb = kinds[i - 1], kinds[i]
     if {ka, kb} != {"line", "arc"}:
         return False
@@ -637,7 +651,7 @@ def _move_cut(pts: np.ndarray, cuts: List[int], kinds: List[str], i: int, tol: f
         return False
     cand = np.arange(lo, hi + 1)
     k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
-    if k != c and _fits_kind(pts[a : k + 1], ka, tol, mx) and _fits_kind(pts[k : b + 1], kb, tol, mx):
+    if k != c and fits.ok(ka, a, k) and fits.ok(kb, k, b):
         cuts[i] = k  # only where both pieces still fit: noise can put the foot off
         return True
     return False

@@ -1,0 +1,102 @@
+"""Memoised line / arc tests on the vertex ranges of one chain (the segmentation's hot path).
+
+Splitting a chain into primitives asks again and again whether the vertices a..b fit a line
+or an arc within tolerance: the greedy growth's doubling and bisection probes, then the
+merging of neighbours, the search for hidden lines and the moving of cuts, which revisit
+many of the same ranges. :class:`ChainFits` answers each range once and remembers it.
+(Answering many ranges in one vectorised batch was measured too: on the tens-of-vertices
+chains of a CAD part it costs more than the single tests it replaces.)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+
+__all__ = ["ChainFits"]
+
+
+class ChainFits:
+    """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
+
+    ``single_line(points) -> bool`` and ``single_arc(points) -> (turn, radius) or None`` are
+    the one-range tests (``turn`` is the arc's absolute turning angle in radians, ``inf`` for
+    a full circle back to the range's start); ``mx`` and ``flat_turn_deg`` define the flat-arc
+    rule of :func:`nervecore.fitting._prim`.
+    """
+
+    def __init__(self, pts: np.ndarray, mx: float, flat_turn_deg: float,
+                 single_line: Callable[[np.ndarray], bool],
+                 single_arc: Callable[[np.ndarray], Optional[Tuple[float, float]]]) -> None:
+        self.pts, self.n = pts, len(pts)
+        self.mx = mx
+        self.flat_turn = math.radians(flat_turn_deg)
+        self._single_line, self._single_arc = single_line, single_arc
+        self._line: Dict[Tuple[int, int], bool] = {}
+        self._arc: Dict[Tuple[int, int], Optional[Tuple[float, float]]] = {}
+
+    def line(self, a: int, b: int) -> bool:
+        """Do pts[a..b] fit the segment pts[a] -> pts[b]?"""
+        key = (a, b)
+        got = self._line.get(key)
+        if got is None:
+            got = self._line[key] = bool(self._single_line(self.pts[a : b + 1]))
+        return got
+
+    def _arc_entry(self, a: int, b: int) -> Optional[Tuple[float, float]]:
+        key = (a, b)
+        if key not in self._arc:
+            self._arc[key] = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
+        return self._arc[key]
+
+    def arc(self, a: int, b: int) -> bool:
+        """Do pts[a..b] fit an arc through pts[a] and pts[b] (or a circle back to pts[a])?"""
+        return self._arc_entry(a, b) is not None
+
+    def ok(self, kind: str, a: int, b: int) -> bool:
+        return self.line(a, b) if kind == "line" else self.arc(a, b)
+
+    def prim_kind(self, a: int, b: int) -> Optional[str]:
+        """The kind :func:`nervecore.fitting._prim` picks for pts[a..b]: "line", "arc",
+        "circle" or None; a flat arc (turning less than flat_turn, bowing less than mx)
+        counts as a line."""
+        if self.line(a, b):
+            return "line"
+        got = self._arc_entry(a, b)
+        if got is None:
+            return None
+        turn, radius = got
+        if math.isinf(turn):
+            return "circle"
+        if turn <= self.flat_turn and radius * (1.0 - math.cos(min(turn, math.pi) / 2.0)) <= self.mx:
+            return "line"
+        return "arc"
+
+    def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:
+        """Largest e (<= n - 1) with pts[s..e] passing the ``kind`` test, by doubling (from
+        ``step``) then bisection; assumes pts[s..lo] passes. The doubling stops at the chain's
+        end and the bisection halves a finite interval, so both loops terminate."""
+        n = self.n
+        if lo >= n - 1:
+            return n - 1
+        step = max(1, int(step))
+        good, bad = lo, n
+        while True:
+            e = min(n - 1, lo + step)
+            if self.ok(kind, s, e):
+                good = e
+                if e == n - 1:
+                    return e
+                step *= 2
+            else:
+                bad = e
+                break
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            if self.ok(kind, s, mid):
+                good = mid
+            else:
+                bad = mid
+        return good
