@@ -18,6 +18,7 @@ Parameters by kind:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Dict
 
@@ -32,15 +33,18 @@ _BSPLINE_DENSITY = 24
 
 
 def _vec(x, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=np.float64).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != (3,):
+        a = a.reshape(-1)
+    if a.shape != (3,) or not all(math.isfinite(v) for v in a.tolist()):
         raise ValueError(f"Curve parameter {name!r} must be a finite 3-vector, got {x!r}")
     return a
 
 
 def _unit(x, name: str) -> np.ndarray:
     a = _vec(x, name)
-    n = np.linalg.norm(a)
+    v0, v1, v2 = a.tolist()
+    n = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     if not n > 0:
         raise ValueError(f"Curve parameter {name!r} must be non-zero")
     return a / n
@@ -69,15 +73,16 @@ class Curve:
             x_axis = x_axis - normal * float(x_axis @ normal)  # make it exactly orthogonal
             x_axis = _unit(x_axis, "x_axis (orthogonal to normal)")
             radius = float(p.get("radius", np.nan))
-            if not (np.isfinite(radius) and radius > 0):
+            if not (math.isfinite(radius) and radius > 0):
                 raise ValueError(f"Curve radius must be finite and positive, got {p.get('radius')!r}")
             angles = np.asarray(p.get("angles"), dtype=np.float64).reshape(-1)
-            if angles.shape != (2,) or not np.all(np.isfinite(angles)):
+            a01 = angles.tolist()
+            if len(a01) != 2 or not (math.isfinite(a01[0]) and math.isfinite(a01[1])):
                 raise ValueError(f"Curve angles must be two finite numbers, got {p.get('angles')!r}")
             if self.kind == "circle":
-                angles = np.array([angles[0], angles[0] + 2.0 * np.pi])
-            elif not abs(angles[1] - angles[0]) < 2.0 * np.pi + 1e-9:
-                raise ValueError(f"arc angle range must be below 2 pi, got {angles.tolist()}")
+                angles = np.array([a01[0], a01[0] + 2.0 * np.pi])
+            elif not abs(a01[1] - a01[0]) < 2.0 * np.pi + 1e-9:
+                raise ValueError(f"arc angle range must be below 2 pi, got {a01}")
             p = {"center": _vec(p.get("center"), "center"), "normal": normal, "x_axis": x_axis,
                  "radius": radius, "angles": angles}
             closed = self.kind == "circle"

@@ -223,6 +223,65 @@ def _perp_basis_floats(d) -> Tuple[Tuple[float, float, float], Tuple[float, floa
     return e2, _cross_floats(d, e2)
 
 
+def _pca_frame(Q: np.ndarray) -> np.ndarray:
+    """Columns (u, v, n) of an orthonormal frame of centred points Q (k, 3): n is the
+    direction of least spread (the PCA plane's normal), u and v span the plane.
+
+    Closed form for the symmetric 3x3 scatter matrix (trigonometric eigenvalues, the normal
+    from cross products of the rows of C - lambda_min I) in Python floats: several times
+    cheaper than ``np.linalg.eigh`` on one small matrix. Falls back to ``eigh`` when the
+    spread has no clear least direction (isotropic, or a line of points)."""
+    (c00, c01, c02), (_, c11, c12), (_, _, c22) = (Q.T @ Q).tolist()
+    q = (c00 + c11 + c22) / 3.0
+    p1 = c01 * c01 + c02 * c02 + c12 * c12
+    p2 = (c00 - q) ** 2 + (c11 - q) ** 2 + (c22 - q) ** 2 + 2.0 * p1
+    p = math.sqrt(p2 / 6.0)
+    if p > 0:
+        b00, b11, b22, b01, b02, b12 = (c00 - q) / p, (c11 - q) / p, (c22 - q) / p, c01 / p, c02 / p, c12 / p
+        r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+        phi = math.acos(min(1.0, max(-1.0, r))) / 3.0
+        lam = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)  # the smallest eigenvalue
+        r0, r1, r2 = (c00 - lam, c01, c02), (c01, c11 - lam, c12), (c02, c12, c22 - lam)
+        best, bn = None, 0.0
+        for x, y in ((r0, r1), (r0, r2), (r1, r2)):
+            c = _cross_floats(x, y)
+            cn = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+            if cn > bn:
+                best, bn = c, cn
+        # the null vector is well defined when the two larger eigenvalues stand clear of it
+        if best is not None and bn > 1e-20 * (c00 + c11 + c22) ** 4:
+            s = math.sqrt(bn)
+            n = (best[0] / s, best[1] / s, best[2] / s)
+            u, v = _perp_basis_floats(n)
+            return np.array([[u[0], v[0], n[0]], [u[1], v[1], n[1]], [u[2], v[2], n[2]]])
+    w, vec = np.linalg.eigh(Q.T @ Q)
+    return np.stack([vec[:, 2], vec[:, 1], _cross(vec[:, 2], vec[:, 1])], axis=1)
+
+
+def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
+    """Algebraic (Kasa) circle x^2 + y^2 + D x + E y + F = 0 through 2D points: its centre
+    (cx, cy) and squared radius, or None when the normal equations are singular. The 3x3
+    system is solved by Cramer's rule in Python floats (``np.linalg.solve`` costs more than
+    the rest of the fit on a few dozen points)."""
+    z = x * x + y * y
+    XY = np.stack([x, y])
+    (sxx, sxy), (_, syy) = (XY @ XY.T).tolist()
+    sx, sy = XY.sum(axis=1).tolist()
+    sxz, syz = (XY @ z).tolist()
+    sz, n = float(z.sum()), float(len(x))
+    # A [D, E, F] = -[sxz, syz, sz] with A = [[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]]
+    m00, m01, m02 = syy * n - sy * sy, sxy * n - sy * sx, sxy * sy - syy * sx
+    det = sxx * m00 - sxy * m01 + sx * m02
+    if not (math.isfinite(det) and det != 0.0):
+        return None
+    b0, b1, b2 = -sxz, -syz, -sz
+    D = (b0 * m00 - sxy * (b1 * n - sy * b2) + sx * (b1 * sy - syy * b2)) / det
+    E = (sxx * (b1 * n - sy * b2) - b0 * m01 + sx * (sxy * b2 - b1 * sx)) / det
+    F = (sxx * (syy * b2 - b1 * sy) - sxy * (sxy * b2 - b1 * sx) + b0 * m02) / det
+    cx, cy = -0.5 * D, -0.5 * E
+    return cx, cy, cx * cx + cy * cy - F
+
+
 def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
     """Free circle through a closed loop (last point = first); see fit_circle."""
     q = pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
@@ -230,33 +289,31 @@ def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
         return None
     c0 = q.mean(axis=0)
     Q = q - c0
-    w, vec = np.linalg.eigh(Q.T @ Q)
-    e1, e2 = vec[:, 2], vec[:, 1]
-    normal = _cross(e1, e2)
-    x, y, h = Q @ e1, Q @ e2, Q @ normal
-    A = np.stack([x, y, np.ones_like(x)], axis=1)
-    try:
-        sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
-    except np.linalg.LinAlgError:
+    frame = _pca_frame(Q)
+    e1, e2, normal = frame[:, 0], frame[:, 1], frame[:, 2]
+    X = Q @ frame
+    x, y, h = X[:, 0], X[:, 1], X[:, 2]
+    got = _kasa(x, y)
+    if got is None:
         return None
-    cx, cy = -0.5 * float(sol[0]), -0.5 * float(sol[1])
-    r2 = cx * cx + cy * cy - float(sol[2])
-    if not (np.isfinite(r2) and r2 > 0):
+    cx, cy, r2 = got
+    if not (math.isfinite(r2) and r2 > 0):
         return None
-    radius = float(np.sqrt(r2))
+    radius = math.sqrt(r2)
     dx, dy = x - cx, y - cy
-    rho = np.sqrt(dx * dx + dy * dy)
-    res = np.sqrt(h * h + (rho - radius) ** 2)
-    th = _angles(dx, dy)
-    if abs(th[-1]) < np.pi:
+    t = np.hypot(dx, dy) - radius
+    res = np.sqrt(h * h + t * t)
+    ang = np.arctan2(dy, dx)
+    turn = float(np.sum((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi))
+    if abs(turn) < np.pi:
         return None  # the loop does not wind around its centre
     center = c0 + cx * e1 + cy * e2
     x_axis = q[0] - center
     x_axis = x_axis - (x_axis @ normal) * normal
-    nx = float(np.linalg.norm(x_axis))
+    nx = math.sqrt(float(x_axis @ x_axis))
     if not nx > 0:
         return None
-    if th[-1] < 0:
+    if turn < 0:
         normal = -normal
     return "circle", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis / nx,
                       "angles": [0.0, 2 * np.pi]}, np.concatenate([res, res[:1]]) if len(q) < len(pts) else res
@@ -569,6 +626,8 @@ def _insert_lines(fits: ChainFits, cuts: List[int], kinds: List[str], min_piece:
         best = (0, -1, -1)
         q = a + 1
         for p in range(a, b):
+            if b - p + 1 <= best[0]:
+                break  # no stretch from here on can be longer than the best one
             q = max(q, p + 1)
             while q + 1 <= b and fits.line(p, q + 1):
                 q += 1
@@ -591,17 +650,12 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
         return None
     c0 = pts.mean(axis=0)
     Q = pts - c0
-    w, vec = np.linalg.eigh(Q.T @ Q)
-    e1, e2 = vec[:, 2], vec[:, 1]
-    x, y = Q @ e1, Q @ e2
-    A = np.stack([x, y, np.ones_like(x)], axis=1)
-    try:
-        sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
-    except np.linalg.LinAlgError:
+    frame = _pca_frame(Q)
+    X = Q @ frame[:, :2]
+    got = _kasa(X[:, 0], X[:, 1])
+    if got is None or not (math.isfinite(got[0]) and math.isfinite(got[1])):
         return None
-    if not np.all(np.isfinite(sol)):
-        return None
-    return c0 - 0.5 * sol[0] * e1 - 0.5 * sol[1] * e2
+    return c0 + got[0] * frame[:, 0] + got[1] * frame[:, 1]
 
 
 def _move_tangent_cuts(fits: ChainFits, cuts: List[int], kinds: List[str]) -> None:
