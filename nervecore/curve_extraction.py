@@ -16,7 +16,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _cross, _end_tangents, _prim, path_pieces, piece_curve
+from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _cross, _dot3, _end_tangents, _prim, path_pieces, piece_curve
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
@@ -46,7 +46,7 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
         # to start there.
         return pts[::-1] if at_start == to_junction else pts
 
-    dirs: Dict[Tuple[int, int], np.ndarray] = {}
+    dirs: Dict[Tuple[int, int], Tuple[float, float, float]] = {}
     parent: Dict[int, int] = {}  # merged piece -> the piece that replaced it
     through: Dict[int, List[int]] = {}  # junction -> pieces merged across it
     for j in list(at.keys()):
@@ -57,13 +57,13 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
                 if key not in dirs:
                     # exact tangent of the fitted line / arc, pointing away from the junction
                     t0, t1 = _end_tangents(pieces[key[0]][0])
-                    dirs[key] = t0 if key[1] == 0 else -t1
+                    dirs[key] = t0 if key[1] == 0 else (-t1[0], -t1[1], -t1[2])
             for x in range(len(cand)):
                 for y in range(x + 1, len(cand)):
                     (i, si), (k, sk) = cand[x], cand[y]
                     if i == k:
                         continue
-                    c = -float(dirs[cand[x]] @ dirs[cand[y]])  # cos of the turn through j
+                    c = -_dot3(dirs[cand[x]], dirs[cand[y]])  # cos of the turn through j
                     if c >= cos_lim and (best is None or c > best[0]):
                         best = (c, i, si, k, sk)
             if best is None:

@@ -721,19 +721,33 @@ def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> Li
     return out
 
 
-def _end_tangents(fit: _Fit) -> Tuple[np.ndarray, np.ndarray]:
-    """Unit tangents (travel direction) at the start and the end of a line or arc fit."""
+Vec3 = Tuple[float, float, float]
+
+
+def _dot3(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _end_tangents(fit: _Fit) -> Tuple[Vec3, Vec3]:
+    """Unit tangents (travel direction, Python floats) at the start and the end of a line or
+    arc fit; zero vectors for other kinds."""
     kind, p, _ = fit
     if kind == "line":
-        d = _unit(np.asarray(p["end"], dtype=np.float64) - p["start"])
+        s0, s1, s2 = np.asarray(p["start"], dtype=np.float64).tolist()
+        e0, e1, e2 = np.asarray(p["end"], dtype=np.float64).tolist()
+        d = (e0 - s0, e1 - s1, e2 - s2)
+        n = math.sqrt(_dot3(d, d))
+        d = (d[0] / n, d[1] / n, d[2] / n) if n > 0 else d
         return d, d
     if kind == "arc":
-        x, n = p["x_axis"], p["normal"]
-        y = _cross(n, x)
-        t1 = p["angles"][1]
+        x = tuple(np.asarray(p["x_axis"], dtype=np.float64).tolist())
+        y = _cross_floats(tuple(np.asarray(p["normal"], dtype=np.float64).tolist()), x)
+        t1 = float(p["angles"][1])
         s = 1.0 if t1 >= 0 else -1.0
-        return s * y, s * (-np.sin(t1) * x + np.cos(t1) * y)
-    return np.zeros(3), np.zeros(3)
+        c, sn = math.cos(t1), math.sin(t1)
+        return ((s * y[0], s * y[1], s * y[2]),
+                (s * (c * y[0] - sn * x[0]), s * (c * y[1] - sn * x[1]), s * (c * y[2] - sn * x[2])))
+    return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
 
 
 def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
@@ -748,7 +762,7 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
             # Two lines, or two arcs, meeting without a corner and not merged into one: the
             # chain is a freeform curve approximated piecewise, not a CAD line/arc sequence.
             return False
-        if float(_end_tangents(fa)[1] @ _end_tangents(fb)[0]) < cos_lim:
+        if _dot3(_end_tangents(fa)[1], _end_tangents(fb)[0]) < cos_lim:
             return False
     return True
 

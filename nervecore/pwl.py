@@ -110,51 +110,46 @@ class PWL:
         if m == 0:
             return []
         deg = self.degrees()
-        # Incidence lists in CSR form: for each vertex the edges touching it.
+        # Incidence lists in CSR form: for each vertex the edges touching it, in edge order.
         ends = self.edges.ravel()
         order = np.argsort(ends, kind="stable")
-        inc_edge = order // 2
-        starts = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))])
-        used = np.zeros(m, dtype=bool)
-        edges = self.edges.tolist()
-        inc = inc_edge.tolist()
-        st = starts.tolist()
+        inc = (order // 2).tolist()
+        st = np.concatenate([[0], np.cumsum(deg)]).tolist()
+        ea, eb = self.edges[:, 0].tolist(), self.edges[:, 1].tolist()
         dl = deg.tolist()
-        ptr = list(st[:-1])  # next unexplored incidence per vertex
+        used = [False] * m  # a list: element access is several times cheaper than an array's
 
-        def next_edge(v: int) -> int:
-            while ptr[v] < st[v + 1]:
-                e = inc[ptr[v]]
-                ptr[v] += 1
-                if not used[e]:
-                    return e
-            return -1
-
-        def walk(v0: int, e: int) -> List[int]:
+        def walk(v0: int, e: int) -> np.ndarray:
+            # Every step marks one more edge used and stops at a used one: terminates.
             path = [v0]
             v = v0
-            while e >= 0:
+            while True:
                 used[e] = True
-                a, b = edges[e]
-                v = b if a == v else a
+                a = ea[e]
+                v = eb[e] if a == v else a
                 path.append(v)
                 if dl[v] != 2 or v == v0:
                     break
-                e = next_edge(v)
-            return path
+                k = st[v]
+                e = inc[k]
+                if used[e]:
+                    e = inc[k + 1]
+                    if used[e]:
+                        break
+            return np.array(path, dtype=np.int64)
 
         out: List[np.ndarray] = []
-        for v in range(n):  # open paths start at junctions and ends
-            if dl[v] != 2:
-                e = next_edge(v)
-                while e >= 0:
-                    out.append(np.asarray(walk(v, e), dtype=np.int64))
-                    e = next_edge(v)
-        for v in range(n):  # what is left are closed loops of degree-2 vertices
-            e = next_edge(v)
-            while e >= 0:
-                out.append(np.asarray(walk(v, e), dtype=np.int64))
-                e = next_edge(v)
+        for v in np.flatnonzero(deg != 2).tolist():  # open paths start at junctions and ends
+            for k in range(st[v], st[v + 1]):
+                e = inc[k]
+                if not used[e]:
+                    out.append(walk(v, e))
+        if len(out) == 0 or not all(used):
+            for v in range(n):  # what is left are closed loops of degree-2 vertices
+                for k in range(st[v], st[v + 1]):
+                    e = inc[k]
+                    if not used[e]:
+                        out.append(walk(v, e))
         return out
 
     def polylines(self) -> List[np.ndarray]:
