@@ -115,6 +115,27 @@ def _line_fit(pts: np.ndarray) -> _Fit:
     return "line", {"start": a, "end": b}, np.sqrt(np.einsum("ij,ij->i", r, r))
 
 
+_MAX, _SUM = np.maximum.reduce, np.add.reduce  # the ufunc reductions, without ndarray's wrappers
+
+
+def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
+    """The line test alone: every vertex within ``mx`` of the chord segment pts[0] -> pts[-1]
+    and their RMS distance within ``tol`` (``_line_fit`` + ``_ok`` without the residuals;
+    the segmentation runs it thousands of times per part)."""
+    a = pts[0]
+    d = pts[-1] - a
+    P = pts - a
+    L2 = d.dot(d)
+    if L2 > 0:
+        s = P.dot(d)
+        s *= 1.0 / L2
+        np.maximum(s, 0.0, out=s)
+        np.minimum(s, 1.0, out=s)
+        P = P - np.multiply.outer(s, d)
+    r2 = np.einsum("ij,ij->i", P, P)
+    return bool(_MAX(r2) <= mx * mx and _SUM(r2) <= tol * tol * len(pts))
+
+
 def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
     """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc.
     Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks).
@@ -129,29 +150,29 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     P = pts - a
     c0, c1, c2 = P[-1].tolist()
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    size = float(np.abs(P).max())
+    size = float(_MAX(np.abs(P), axis=None))
     if not size > 0:
         return None
     if L > 1e-9 * size:
         e1 = (c0 / L, c1 / L, c2 / L)
         u2, u3 = _perp_basis_floats(e1)
         # coordinates along the chord (x) and across it (y2, y3)
-        X = P @ np.array([[e1[0], u2[0], u3[0]], [e1[1], u2[1], u3[1]], [e1[2], u2[2], u3[2]]])
+        X = P.dot(np.array([[e1[0], u2[0], u3[0]], [e1[1], u2[1], u3[1]], [e1[2], u2[2], u3[2]]]))
         x, Y = X[:, 0], X[:, 1:]
         # Plane through the chord best fitting the vertices: the dominant direction of the
         # vertices' offsets across the chord (2x2 eigenproblem in closed form).
-        (g22, g23), (_, g33) = (Y.T @ Y).tolist()
+        (g22, g23), (_, g33) = Y.T.dot(Y).tolist()
         phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
         cp, sp = math.cos(phi), math.sin(phi)
-        YH = Y @ np.array([[cp, -sp], [sp, cp]])
+        YH = Y.dot(np.array([[cp, -sp], [sp, cp]]))
         y, h = YH[:, 0], YH[:, 1]  # in the plane across the chord, and out of it
         m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
         normal = np.array(_cross_floats(e1, m))
-        syy = float(y @ y)
+        syy = float(y.dot(y))
         if not syy > 1e-18 * size * size * n:
             return None
         # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
-        k = float(y @ (x * x - L * x + y * y)) / (2.0 * syy)
+        k = float(y.dot(x * x - L * x + y * y)) / (2.0 * syy)
         cx, cy = 0.5 * L, k
         e1, m = np.array(e1), np.array(m)
     else:
@@ -173,9 +194,9 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     dx, dy = x - cx, y - cy
     t = np.hypot(dx, dy) - radius
     r2 = h * h + t * t
-    if mx < np.inf and float(r2.max()) > mx * mx:
+    if mx < np.inf and float(_MAX(r2)) > mx * mx:
         return None
-    if tol < np.inf and float(r2.sum()) > tol * tol * n:
+    if tol < np.inf and float(_SUM(r2)) > tol * tol * n:
         return None
     # unwrapped polar angle of every vertex relative to the first one (th[0] = 0)
     ang = np.arctan2(dy, dx)
@@ -194,7 +215,7 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     if not (0 < abs(end) < 2 * np.pi - 1e-6):
         return None
     # vertices must progress along the arc, not double back past its ends
-    lo, hi = min(0.0, float(th.min())), max(0.0, float(th.max()))
+    lo, hi = min(0.0, float(np.minimum.reduce(th))), max(0.0, float(_MAX(th)))
     smin, smax = (lo, hi) if end > 0 else (-hi, -lo)
     if smin < -0.25 * abs(end) or smax > 1.25 * abs(end):
         return None
@@ -505,13 +526,18 @@ def _prim(pts: np.ndarray, tol: float, mx: float, flat_turn: float = FIT_DEFAULT
     by about half a cube (arcs of radii far beyond the part, turning a few degrees); fillets
     and other real arcs turn much more and stay arcs.
     """
-    f = _line_fit(pts)
-    if _ok(f[2], tol, mx):
-        return f
+    if _line_ok(pts, tol, mx):
+        return _chord(pts)
     arc = _arc_fit(pts, tol, mx)
     if arc is not None and arc[0] == "arc" and _is_flat(arc[1], mx, flat_turn):
-        return f
+        return _chord(pts)
     return arc
+
+
+def _chord(pts: np.ndarray) -> _Fit:
+    """The line fit pts[0] -> pts[-1] of an accepted piece (its residuals are not needed
+    any more: zeros)."""
+    return "line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))
 
 
 def _is_flat(params: dict, mx: float, turn_deg: float) -> bool:
@@ -532,7 +558,7 @@ def _chain_fits(pts: np.ndarray, tol: float, mx: float, flat_turn: float) -> Cha
     """The memoised line / arc tests of one chain (see :mod:`nervecore.chain_fits`)."""
 
     def single_line(p: np.ndarray) -> bool:
-        return _ok(_line_fit(p)[2], tol, mx)
+        return _line_ok(p, tol, mx)
 
     def single_arc(p: np.ndarray) -> Optional[Tuple[float, float]]:
         f = _arc_fit(p, tol, mx)
