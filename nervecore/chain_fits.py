@@ -21,21 +21,21 @@ __all__ = ["ChainFits"]
 class ChainFits:
     """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
 
-    ``single_line(points) -> bool`` and ``single_arc(points) -> (turn, radius) or None`` are
-    the one-range tests (``turn`` is the arc's absolute turning angle in radians, ``inf`` for
-    a full circle back to the range's start); ``mx`` and ``flat_turn_deg`` define the flat-arc
-    rule of :func:`nervecore.fitting._prim`.
+    ``single_line(points) -> bool`` and ``single_arc(points) -> fit or None`` are the
+    one-range tests (a fit is ``nervecore.fitting``'s (kind, params, residuals) of an "arc" or
+    a "circle" back to the range's start; it is kept, so accepted pieces are not refitted);
+    ``mx`` and ``flat_turn_deg`` define the flat-arc rule of :func:`nervecore.fitting._prim`.
     """
 
     def __init__(self, pts: np.ndarray, mx: float, flat_turn_deg: float,
                  single_line: Callable[[np.ndarray], bool],
-                 single_arc: Callable[[np.ndarray], Optional[Tuple[float, float]]]) -> None:
+                 single_arc: Callable[[np.ndarray], Optional[tuple]]) -> None:
         self.pts, self.n = pts, len(pts)
         self.mx = mx
         self.flat_turn = math.radians(flat_turn_deg)
         self._single_line, self._single_arc = single_line, single_arc
         self._line: Dict[Tuple[int, int], bool] = {}
-        self._arc: Dict[Tuple[int, int], Optional[Tuple[float, float]]] = {}
+        self._arc: Dict[Tuple[int, int], Optional[tuple]] = {}
 
     def line(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit the segment pts[a] -> pts[b]?"""
@@ -45,7 +45,8 @@ class ChainFits:
             got = self._line[key] = bool(self._single_line(self.pts[a : b + 1]))
         return got
 
-    def _arc_entry(self, a: int, b: int) -> Optional[Tuple[float, float]]:
+    def arc_fit(self, a: int, b: int) -> Optional[tuple]:
+        """The arc (or circle) fit of pts[a..b] through both ends, or None when it misses."""
         key = (a, b)
         if key not in self._arc:
             self._arc[key] = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
@@ -53,7 +54,7 @@ class ChainFits:
 
     def arc(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit an arc through pts[a] and pts[b] (or a circle back to pts[a])?"""
-        return self._arc_entry(a, b) is not None
+        return self.arc_fit(a, b) is not None
 
     def ok(self, kind: str, a: int, b: int) -> bool:
         return self.line(a, b) if kind == "line" else self.arc(a, b)
@@ -64,12 +65,12 @@ class ChainFits:
         counts as a line."""
         if self.line(a, b):
             return "line"
-        got = self._arc_entry(a, b)
-        if got is None:
+        fit = self.arc_fit(a, b)
+        if fit is None:
             return None
-        turn, radius = got
-        if math.isinf(turn):
-            return "circle"
+        if fit[0] != "arc":
+            return fit[0]
+        turn, radius = abs(float(fit[1]["angles"][1])), float(fit[1]["radius"])
         if turn <= self.flat_turn and radius * (1.0 - math.cos(min(turn, math.pi) / 2.0)) <= self.mx:
             return "line"
         return "arc"

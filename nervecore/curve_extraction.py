@@ -70,7 +70,7 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
                 break
             _, i, si, k, sk = best
             union = np.concatenate([oriented(i, si, True), oriented(k, sk, False)[1:]])
-            f = _prim(union, tol, mx)
+            f = _prim(union, tol, mx, o["flat_turn"])
             if f is None:
                 # Not one primitive: stop considering this pair (mark by removing the ends).
                 at[j] = [e for e in at[j] if e not in ((i, si), (k, sk))]

@@ -554,35 +554,22 @@ def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
     return c.kind, dict(c.params, _closed=c.closed), np.zeros(len(pts))
 
 
-def _chain_fits(pts: np.ndarray, tol: float, mx: float, flat_turn: float) -> ChainFits:
+def _chain_fits(pts: np.ndarray, o: dict, l: float) -> ChainFits:
     """The memoised line / arc tests of one chain (see :mod:`nervecore.chain_fits`)."""
-
-    def single_line(p: np.ndarray) -> bool:
-        return _line_ok(p, tol, mx)
-
-    def single_arc(p: np.ndarray) -> Optional[Tuple[float, float]]:
-        f = _arc_fit(p, tol, mx)
-        if f is None:
-            return None
-        if f[0] == "circle":  # a range from a vertex back to itself: never a flat arc
-            return np.inf, float(f[1]["radius"])
-        return abs(float(f[1]["angles"][1])), float(f[1]["radius"])
-
-    return ChainFits(pts, mx, flat_turn, single_line, single_arc)
-
-
-def _segment_cuts(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> Optional[List[int]]:
-    """Cut indices [0, .., n-1] splitting a corner-free open chain into lines and arcs, or
-    None when the chain is freeform (a short piece, or arcs only without any line).
-    ``whole_tried``: the caller already knows no single primitive fits the whole chain."""
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    n = len(pts)
-    if not whole_tried and _prim(pts, tol, mx, o["flat_turn"]) is not None:
+    return ChainFits(pts, mx, o["flat_turn"], lambda p: _line_ok(p, tol, mx), lambda p: _arc_fit(p, tol, mx))
+
+
+def _segment_cuts(fits: ChainFits, o: dict, whole_tried: bool = False) -> Optional[List[int]]:
+    """Cut indices [0, .., n-1] splitting a corner-free open chain (``fits.pts``) into lines
+    and arcs, or None when the chain is freeform (a short piece, or arcs only without any
+    line). ``whole_tried``: the caller already knows no single primitive fits the whole chain."""
+    n = fits.n
+    if not whole_tried and fits.prim_kind(0, n - 1) is not None:
         return [0, n - 1]
     min_piece = max(2, int(o["min_piece"]))
     if n < 2 * min_piece:
         return None
-    fits = _chain_fits(pts, tol, mx, o["flat_turn"])
     cuts = [0]
     kinds: List[str] = []
     s = 0
@@ -737,13 +724,19 @@ def _move_cut(fits: ChainFits, cuts: List[int], kinds: List[str], i: int) -> boo
     return False
 
 
-def _pieces_from_cuts(pts: np.ndarray, cuts: List[int], o: dict, l: float) -> List[Piece]:
-    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
+def _pieces_from_cuts(fits: ChainFits, cuts: List[int], o: dict) -> List[Piece]:
+    """The fitted pieces between consecutive cuts (the fits the segmentation made are reused)."""
     out = []
     for a, b in zip(cuts[:-1], cuts[1:]):
-        piece = pts[a : b + 1]
-        f = _prim(piece, tol, mx)
-        out.append((f if f is not None else _spline_fit(piece, False, o["degree"]), piece))
+        piece = fits.pts[a : b + 1]
+        kind = fits.prim_kind(a, b)
+        if kind == "line":
+            f = _chord(piece)
+        elif kind is not None:
+            f = fits.arc_fit(a, b)
+        else:
+            f = _spline_fit(piece, False, o["degree"])
+        out.append((f, piece))
     return out
 
 
@@ -796,9 +789,10 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
 def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False) -> List[Piece]:
     """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
     B-spline."""
-    cuts = _segment_cuts(pts, o, l, whole_tried)
+    fits = _chain_fits(pts, o, l)
+    cuts = _segment_cuts(fits, o, whole_tried)
     if cuts is not None:
-        pieces = _pieces_from_cuts(pts, cuts, o, l)
+        pieces = _pieces_from_cuts(fits, cuts, o)
         if len(pieces) == 1 or _smooth(pieces, o, False):
             return pieces
     return [(_spline_fit(pts, False, o["degree"]), pts)]
@@ -826,10 +820,11 @@ def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
     j = int(np.argmax(stops - starts))
     r0 = (k0 + (starts[j] + stops[j] - 1) // 2) % len(q)
     rot = np.concatenate([q[r0:], q[:r0], q[r0 : r0 + 1]])
-    cuts = _segment_cuts(rot, o, l)
+    fits = _chain_fits(rot, o, l)
+    cuts = _segment_cuts(fits, o)
     if cuts is None or len(cuts) <= 2:
         return None
-    pieces = _pieces_from_cuts(rot, cuts, o, l)
+    pieces = _pieces_from_cuts(fits, cuts, o)
     (fa, sa), (fz, sz) = pieces[0], pieces[-1]
     if fa[0] == "line" and fz[0] == "line" and len(pieces) > 2:
         union = np.concatenate([sz, sa[1:]])
@@ -854,7 +849,7 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
         if f is not None and _ok(f[2], tol, mx):
             return [(f, pts)]
     if not closed:
-        f = _prim(pts, tol, mx)  # most paths are one line or arc: skip the corner search
+        f = _prim(pts, tol, mx, o["flat_turn"])  # most paths are one line or arc: skip the corner search
         if f is not None:
             return [(f, pts)]
     if not o["split"]:
