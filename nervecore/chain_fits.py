@@ -76,9 +76,15 @@ class ChainFits:
         return "arc"
 
     def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:
-        """Largest e (<= n - 1) with pts[s..e] passing the ``kind`` test, by doubling (from
-        ``step``) then bisection; assumes pts[s..lo] passes. The doubling stops at the chain's
-        end and the bisection halves a finite interval, so both loops terminate."""
+        """A largest e (<= n - 1) with pts[s..e] passing the ``kind`` test: pts[s..e] passes
+        and pts[s..e + 1] does not (or e is the chain's end). Assumes pts[s..lo] passes.
+
+        Doubling (from ``step``) brackets the end between a passing and a failing probe. The
+        primitive fitted to the passing range, extended, then says where the vertices leave
+        it (:meth:`_guess`): that vertex and its neighbour are probed first, which settles
+        the end of a clean line or arc in two fits where bisection takes log2(bracket); any
+        bracket left is bisected. The doubling stops at the chain's end and every later
+        probe shrinks a finite bracket, so the search terminates."""
         n = self.n
         if lo >= n - 1:
             return n - 1
@@ -94,6 +100,22 @@ class ChainFits:
             else:
                 bad = e
                 break
+        if bad - good > 2:
+            m = min(bad - 1, max(good + 1, self._guess(kind, s, good, bad)))
+            if self.ok(kind, s, m):  # then its successor usually fails
+                good = m
+                if m + 1 < bad:
+                    if self.ok(kind, s, m + 1):
+                        good = m + 1
+                    else:
+                        bad = m + 1
+            else:  # then its predecessor usually passes
+                bad = m
+                if m - 1 > good:
+                    if self.ok(kind, s, m - 1):
+                        good = m - 1
+                    else:
+                        bad = m - 1
         while bad - good > 1:
             mid = (good + bad) // 2
             if self.ok(kind, s, mid):
@@ -101,3 +123,30 @@ class ChainFits:
             else:
                 bad = mid
         return good
+
+    def _guess(self, kind: str, s: int, good: int, bad: int) -> int:
+        """The last vertex in (good, bad) before the vertices stray more than ``mx`` from the
+        primitive fitted to pts[s..good] extended past its end (the line through its ends,
+        the arc's circle); ``good`` when the first one already strays."""
+        q = self.pts[good + 1 : bad]
+        if kind == "line":
+            a = self.pts[s]
+            d = self.pts[good] - a
+            L2 = float(d.dot(d))
+            if not L2 > 0:
+                return (good + bad) // 2
+            P = q - a
+            r = P - np.multiply.outer(P.dot(d) * (1.0 / L2), d)
+            dist2 = np.einsum("ij,ij->i", r, r)
+        else:
+            fit = self.arc_fit(s, good)
+            if fit is None or fit[0] != "arc":
+                return (good + bad) // 2
+            p = fit[1]
+            w = q - p["center"]
+            h = w.dot(p["normal"])
+            w = w - np.multiply.outer(h, p["normal"])
+            t = np.sqrt(np.einsum("ij,ij->i", w, w)) - p["radius"]
+            dist2 = h * h + t * t
+        far = np.flatnonzero(dist2 > self.mx * self.mx)
+        return good + (int(far[0]) if len(far) else len(q))

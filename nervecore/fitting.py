@@ -465,25 +465,26 @@ def _turns(pts: np.ndarray, closed: bool, window: float):
         q = pts[:-1]
         m = len(q)
         ext = np.concatenate([q, q, q])  # three laps so every vertex of the middle one has a window
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ext, axis=0), axis=1))])
         idx = np.arange(m, 2 * m)
-        period = s[2 * m] - s[m]
     else:
         ext = pts
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         idx = np.arange(1, n - 1)
-        period = np.inf
-    back = np.clip(np.searchsorted(s, s[idx] - window, side="right") - 1, 0, len(ext) - 1)
-    fwd = np.clip(np.searchsorted(s, s[idx] + window, side="left"), 0, len(ext) - 1)
-    d1 = ext[idx] - ext[back]
-    d2 = ext[fwd] - ext[idx]
-    n1 = np.linalg.norm(d1, axis=1)
-    n2 = np.linalg.norm(d2, axis=1)
-    good = (n1 > 0) & (n2 > 0)
-    cosang = np.ones(len(idx))
-    cosang[good] = np.einsum("ij,ij->i", d1[good], d2[good]) / (n1[good] * n2[good])
-    turn = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
-    return turn, (idx - len(pts[:-1]) if closed else idx), s[idx], period
+    seg = ext[1:] - ext[:-1]
+    s = np.zeros(len(ext))
+    np.cumsum(np.sqrt(np.einsum("ij,ij->i", seg, seg)), out=s[1:])
+    period = s[2 * m] - s[m] if closed else np.inf
+    si = s[idx]
+    back = np.maximum(np.searchsorted(s, si - window, side="right") - 1, 0)
+    fwd = np.minimum(np.searchsorted(s, si + window, side="left"), len(ext) - 1)
+    here = ext[idx]
+    d1 = here - ext[back]
+    d2 = ext[fwd] - here
+    n12 = np.sqrt(np.einsum("ij,ij->i", d1, d1) * np.einsum("ij,ij->i", d2, d2))
+    dot = np.einsum("ij,ij->i", d1, d2)
+    # a zero chord (repeated vertices) turns by nothing
+    cosang = np.divide(dot, n12, out=np.ones(len(idx)), where=n12 > 0)
+    turn = np.degrees(np.arccos(np.minimum(np.maximum(cosang, -1.0), 1.0)))
+    return turn, (idx - len(pts[:-1]) if closed else idx), si, period
 
 
 def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: float) -> np.ndarray:
