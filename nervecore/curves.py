@@ -106,6 +106,19 @@ class Curve:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
+    def _trusted(cls, kind: str, params: Dict[str, Any], closed: bool = False) -> "Curve":
+        """A curve from parameters already in the form the checks produce (float64 arrays,
+        unit and orthogonal ``normal`` / ``x_axis``, float ``radius``, (2,) ``angles``,
+        ``closed`` as the kind implies) - the fitting code's own results, hundreds per part.
+        Skips the checks; everything from outside goes through the constructor."""
+        c = object.__new__(cls)
+        object.__setattr__(c, "kind", kind)
+        object.__setattr__(c, "params", params)
+        object.__setattr__(c, "closed", closed)
+        object.__setattr__(c, "_cache", {})
+        return c
+
+    @classmethod
     def line(cls, start, end) -> "Curve":
         return cls("line", {"start": start, "end": end})
 

@@ -878,13 +878,25 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
 
 
 def piece_curve(piece: Piece) -> Curve:
-    """The Curve of a piece."""
+    """The Curve of a piece. Lines, arcs and circles come from this module's own fits and
+    are valid by construction, so they skip the Curve checks (a part has hundreds)."""
     (kind, params, _), _ = piece
     if kind == "bspline":
         p = dict(params)
         closed = bool(p.pop("_closed", False))
         return Curve("bspline", p, closed)
-    return Curve(kind, params)
+    f64 = np.float64
+    if kind == "line":
+        return Curve._trusted("line", {"start": np.asarray(params["start"], dtype=f64),
+                                       "end": np.asarray(params["end"], dtype=f64)})
+    a0, a1 = (float(x) for x in params["angles"])
+    if kind == "circle":
+        a1 = a0 + 2.0 * np.pi
+    return Curve._trusted(kind, {"center": np.asarray(params["center"], dtype=f64),
+                                 "normal": np.asarray(params["normal"], dtype=f64),
+                                 "x_axis": np.asarray(params["x_axis"], dtype=f64),
+                                 "radius": float(params["radius"]), "angles": np.array([a0, a1])},
+                          kind == "circle")
 
 
 def fit_path(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Curve]:
