@@ -83,16 +83,38 @@ DEFAULTS: Dict[str, float] = {
 
 # ---------------------------------------------------------------------- graph helpers
 _OBLIQUE = np.array([0.5773502691896258, 0.5773502691896257, 0.5773502691896259]) + [1e-3, -2e-3, 1e-3]
+def _unique(a: np.ndarray) -> np.ndarray:
+    """``np.unique`` of a 1-D integer array: sort and drop repeats (several times faster on
+    the small arrays here)."""
+    a = np.sort(a)
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if len(a) else a
+
+
+def _group(a: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``np.unique(a, return_inverse=True, return_counts=True)[1:]`` of a 1-D integer array."""
+    if len(a) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = np.argsort(a, kind="stable")
+    s = a[order]
+    new = np.concatenate([[True], s[1:] != s[:-1]])
+    inv = np.empty(len(a), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return inv, np.diff(np.flatnonzero(np.concatenate([new, [True]])))
+
+
 def _simple_edges(edges: np.ndarray) -> np.ndarray:
     """Edges without self-loops and duplicates, each stored as (min, max), sorted."""
     if len(edges) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    e = np.sort(edges, axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    if len(e) == 0:
+    a = np.minimum(edges[:, 0], edges[:, 1]).astype(np.int64)  # row sort, without np.sort's per-row calls
+    b = np.maximum(edges[:, 0], edges[:, 1]).astype(np.int64)
+    loop = a == b
+    if loop.any():
+        a, b = a[~loop], b[~loop]
+    if len(a) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    n = int(e.max()) + 1
-    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])  # 1-D keys: much faster than axis=0
+    n = int(b.max()) + 1
+    key = _unique(a * n + b)  # 1-D keys: much faster than axis=0
     return np.stack([key // n, key % n], axis=1)
 
 
@@ -102,6 +124,66 @@ def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
     keep[edges.ravel()] = True
     new = np.cumsum(keep) - 1
     return PWL(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
+
+
+# Steps that find nothing to do return their input object, so the steps after them would
+# recompute the same degrees, adjacency, dangling ends and paths. refine() attaches a memo
+# dict to every graph it passes between steps (a private attribute: PWL is frozen and its
+# arrays are never changed after construction); these graphs live only inside refine(),
+# which drops the memo from the graph it returns, so no memo can go stale. Any other graph
+# gets a throwaway dict (nothing is cached across calls of a public step).
+_MEMO = "_refine_memo"
+
+
+def _memo(pwl: PWL) -> Dict:
+    """The memo dict refine() attached to ``pwl``, or a throwaway one."""
+    m = pwl.__dict__.get(_MEMO)
+    return {} if m is None else m
+
+
+def _track(pwl: PWL) -> PWL:
+    """Attach a memo to a graph refine() is about to pass to its steps (once)."""
+    if _MEMO not in pwl.__dict__:
+        object.__setattr__(pwl, _MEMO, {})
+    return pwl
+
+
+def _untrack(pwl: PWL) -> PWL:
+    """Drop the memo of the graph refine() returns (the caller owns it from now on)."""
+    pwl.__dict__.pop(_MEMO, None)
+    return pwl
+
+
+def _cached(pwl: PWL, key, make):
+    """``make()``, memoised under ``key`` for this graph (read-only arrays: shared)."""
+    memo = _memo(pwl)
+    if key not in memo:
+        memo[key] = make()
+    return memo[key]
+
+
+def _degrees(pwl: PWL) -> np.ndarray:
+    return _cached(pwl, "deg", lambda: _frozen(pwl.degrees()))
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`_adjacency` of ``pwl``, memoised."""
+    return _cached(pwl, "adj", lambda: tuple(map(_frozen, _adjacency(pwl.num_vertices, pwl.edges))))
+
+
+def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
+    """``cKDTree(v[ends]).query_pairs(radius)`` for the degree-1 vertices ``ends``, memoised."""
+    tree = _cached(pwl, "end_tree", lambda: cKDTree(pwl.vertices[ends]))
+    return _cached(pwl, ("end_pairs", radius), lambda: _frozen(tree.query_pairs(radius, output_type="ndarray")))
+
+
+def _vertex_tree(pwl: PWL) -> cKDTree:
+    return _cached(pwl, "tree", lambda: cKDTree(pwl.vertices))
 
 
 def _adjacency(n: int, edges: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -135,12 +217,17 @@ def _chain_back(v: int, ptr: List[int], nbr: List[int], deg: List[int], steps: i
 
 
 def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
-    """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails."""
-    deg = pwl.degrees()
-    ends = np.flatnonzero(deg == 1)
+    """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails
+    (memoised: shared, not to be modified)."""
+    return _cached(pwl, ("dangling", steps), lambda: _dangling_uncached(pwl, steps))
+
+
+def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
+    deg = _degrees(pwl)
+    ends = _frozen(np.flatnonzero(deg == 1))
     if len(ends) == 0:
-        return ends, np.zeros((0, 3)), []
-    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
+        return ends, _frozen(np.zeros((0, 3))), []
+    ptr, nbr = _adjacency_of(pwl)
     ptr_l, nbr_l, deg_l = ptr.tolist(), nbr.tolist(), deg.tolist()
     back = np.empty(len(ends), dtype=np.int64)
     tails = []
@@ -150,7 +237,7 @@ def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[i
     t = pwl.vertices[ends] - pwl.vertices[back]
     norm = np.linalg.norm(t, axis=1, keepdims=True)
     t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
-    return ends, t, tails
+    return ends, _frozen(t), tails
 
 
 # ---------------------------------------------------------------------- steps
@@ -184,11 +271,11 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
     rule applies; without the hook the end is found and reconnected. One pass: each hook
     costs at most one cube of curve.
     """
-    deg = pwl.degrees()
+    deg = _degrees(pwl)
     ends = np.flatnonzero(deg == 1)
     if len(ends) == 0:
         return pwl
-    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
+    ptr, nbr = _adjacency_of(pwl)
     u = nbr[ptr[ends]]
     ok = deg[u] == 2
     ends, u = ends[ok], u[ok]
@@ -225,7 +312,7 @@ def reconnect(
     if len(ends) < 2:
         return pwl
     pos = pwl.vertices[ends]
-    pairs = cKDTree(pos).query_pairs(delta_r * cube_size(resolution), output_type="ndarray")
+    pairs = _end_pairs(pwl, ends, delta_r * cube_size(resolution))
     if len(pairs) == 0:
         return pwl
     i, j = pairs[:, 0], pairs[:, 1]
@@ -282,7 +369,7 @@ def bridge(
 
     # Corners: closest approach of two rays p_a + s o_a, p_b + u o_b with s, u in (0, reach].
     if len(ends) >= 2:
-        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
+        pairs = _end_pairs(pwl, ends, 2.0 * reach)
         cand = []
         for a, b in pairs.tolist():
             oa, ob = out[a], out[b]
@@ -312,7 +399,7 @@ def bridge(
     # query around the ray's midpoint, then the ray tests on all candidates at once.
     free = np.flatnonzero(~used & np.any(out != 0, axis=1))
     if len(free):
-        near = cKDTree(v).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
+        near = _vertex_tree(pwl).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
         owner = np.repeat(np.arange(len(free)), [len(x) for x in near])
         q = np.fromiter((i for x in near for i in x), dtype=np.int64, count=len(owner))
         if len(q):
@@ -362,7 +449,7 @@ def close_ends(
     new_e: List[Tuple[int, int]] = []
     used = np.zeros(len(ends), dtype=bool)
     if len(ends) >= 2:
-        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
+        pairs = _end_pairs(pwl, ends, 2.0 * reach)
         if len(pairs):
             keep = [k for k, (a, b) in enumerate(pairs.tolist()) if ends[b] not in tails[a]]
             pairs = pairs[keep].reshape(-1, 2)
@@ -379,7 +466,7 @@ def close_ends(
                 new_e.append((int(ends[a]), int(ends[b])))
     rest = np.flatnonzero(~used)
     if len(rest):
-        tree = cKDTree(v)
+        tree = _vertex_tree(pwl)
         for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
             own = set(tails[a])
             best, best_d = -1, np.inf
@@ -406,25 +493,49 @@ def close_ends(
 
 
 def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
-    """The paths of a simple graph without walking it (vectorised).
+    """The paths of a simple graph without walking it (vectorised; memoised).
 
-    Two edges belong to the same path exactly when they share a degree-2 vertex, so the
-    paths are the connected components of that edge-adjacency. Returns the path label of
-    every edge, the number of paths, each path's two end vertices (P, 2) (-1 for loops of
-    degree-2 vertices) and each path's edge count.
+    Two edges belong to the same path exactly when they share a degree-2 vertex. Paths are
+    numbered 0.. in order of their smallest edge index. Returns the path label of every edge,
+    the number of paths, each path's two end vertices (P, 2) (-1 for loops of degree-2
+    vertices) and each path's edge count.
     """
+    return _cached(pwl, "paths", lambda: tuple(_frozen(a) if isinstance(a, np.ndarray) else a
+                                                for a in _path_summary_uncached(pwl)))
+
+
+def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     e = pwl.edges
     m, n = len(e), pwl.num_vertices
-    deg = pwl.degrees()
-    ends = e.ravel()
+    deg = _degrees(pwl)
+    ends = e.ravel()  # slot 2k + s is end s of edge k
     order = np.argsort(ends, kind="stable")
     inc_v, inc_e = ends[order], order // 2
     start = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))])
-    two = np.flatnonzero(deg == 2)
-    first = start[two]
-    link_a, link_b = inc_e[first], inc_e[first + 1]
-    adj = coo_matrix((np.ones(len(two)), (link_a, link_b)), shape=(m, m))
-    n_paths, label = connected_components(adj, directed=False)
+    # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s (slot h ^ 1).
+    # At a degree-2 head the path goes on along the half-edge leaving from the vertex's other
+    # slot; elsewhere it stops (the half-edge points to itself). Each path is the union of
+    # the forward orbits of its edges' two half-edges (a loop: the whole cycle either way).
+    other = np.arange(2 * m)
+    first = start[np.flatnonzero(deg == 2)]
+    sa, sb = order[first], order[first + 1]
+    other[sa], other[sb] = sb, sa
+    head = np.arange(2 * m) ^ 1
+    jump = np.where(deg[ends[head]] == 2, other[head], np.arange(2 * m))
+    # Pointer doubling: after step k, low[h] is the smallest edge index within 2^k steps
+    # ahead of h. Once a step changes nothing, no later one can (the minimum ahead is
+    # already no larger than the one 2^k further), so low holds each whole orbit's minimum;
+    # an orbit has at most 2m half-edges, so log2(2m) + 1 steps always suffice.
+    low = np.arange(2 * m) // 2
+    for _ in range(int(np.log2(max(2 * m, 1))) + 2):
+        nxt = np.minimum(low, low[jump])
+        if np.array_equal(nxt, low):
+            break
+        low, jump = nxt, jump[jump]
+    low = np.minimum(low[0::2], low[1::2])  # smallest edge index of each edge's path
+    root = low == np.arange(m)
+    n_paths = int(np.count_nonzero(root))
+    label = (np.cumsum(root) - 1)[low]
     # Path ends: edge ends at vertices of degree != 2.
     term = deg[inc_v] != 2
     t_lab, t_v = label[inc_e[term]], inc_v[term]
@@ -447,7 +558,7 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     vertices are kept either way (a curve whose ends were lost is still a curve); shorter
     isolated paths only with ``isolated`` (refine keeps them until the gap closure had its
     chance: a piece between two gaps is a curve's middle)."""
-    deg = pwl.degrees()
+    deg = _degrees(pwl)
     if pwl.num_edges == 0 or not np.any(deg == 1):
         return pwl  # no dangling vertex, no protruding path
     label, n_paths, end_v, n_edges = _path_summary(pwl)
@@ -467,7 +578,7 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     """Paper step 3: of several paths joining the same two endpoints (degree > 2) whose
     symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
-    deg = pwl.degrees()
+    deg = _degrees(pwl)
     if pwl.num_edges == 0 or np.count_nonzero(deg > 2) < 1:
         return pwl  # multi-paths need junctions
     label, n_paths, end_v, _ = _path_summary(pwl)
@@ -478,36 +589,45 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     cand = np.flatnonzero(both)
     if len(cand) == 0:
         return pwl
-    key = np.sort(end_v[cand], axis=1)
+    ec = end_v[cand]
+    key = np.stack([np.minimum(ec[:, 0], ec[:, 1]), np.maximum(ec[:, 0], ec[:, 1])], axis=1)
     flat_key = key[:, 0] * (int(pwl.num_vertices) + 1) + key[:, 1]  # 1-D keys: fast unique
-    _, inv, counts = np.unique(flat_key, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
+    inv, counts = _group(flat_key)
     loops = cand[key[:, 0] == key[:, 1]]
     multi = cand[(counts[inv] > 1) & (key[:, 0] != key[:, 1])]
     if len(loops) == 0 and len(multi) == 0:
         return pwl
-    order = np.argsort(label, kind="stable")
-    cnt = np.bincount(label, minlength=n_paths)
-    pstart = np.cumsum(cnt) - cnt
+    # The edges (increasing index) and the sorted vertex ids of just the paths compared below,
+    # all at once rather than path by path.
+    need = np.zeros(n_paths, dtype=bool)
+    need[loops] = True
+    need[multi] = True
+    e_need = np.flatnonzero(need[label])
+    e_need = e_need[np.argsort(label[e_need], kind="stable")]  # by path, then edge index
+    lab = label[e_need]
+    n_v = int(pwl.num_vertices)
+    vkey = _unique(np.repeat(lab, 2) * n_v + pwl.edges[e_need].ravel())
+    p_need = np.flatnonzero(need).tolist()
+    edge_split = np.split(e_need, np.flatnonzero(np.diff(lab)) + 1)
+    vert_split = np.split(vkey % n_v, np.flatnonzero(np.diff(vkey // n_v)) + 1)
+    path_edges = dict(zip(p_need, edge_split))
+    pts = {p: v[vs] for p, vs in zip(p_need, vert_split)}  # each path's vertices, once
     edge_len = pwl.edge_lengths()
-
-    def verts(p: int) -> np.ndarray:
-        return np.unique(pwl.edges[order[pstart[p] : pstart[p] + cnt[p]]].ravel())
 
     drop = np.zeros(n_paths, dtype=bool)
     for p in loops.tolist():
-        if np.max(np.linalg.norm(v[verts(p)] - v[end_v[p, 0]], axis=1)) < lim:
+        if np.max(np.linalg.norm(pts[p] - v[end_v[p, 0]], axis=1)) < lim:
             drop[p] = True
     groups: Dict[int, List[int]] = {}
     for p, g in zip(cand.tolist(), inv.tolist()):
         if counts[g] > 1 and end_v[p, 0] != end_v[p, 1]:
             groups.setdefault(g, []).append(p)
     for paths in groups.values():
-        lengths = [float(edge_len[order[pstart[p] : pstart[p] + cnt[p]]].sum()) for p in paths]
+        lengths = [float(edge_len[path_edges[p]].sum()) for p in paths]
         kept: List[int] = []
         for k in np.argsort(lengths, kind="stable").tolist():  # shortest first
             p = paths[k]
-            if any(_mean_distance(v[verts(p)], v[verts(q)]) < lim for q in kept):
+            if any(_mean_distance(pts[p], pts[q]) < lim for q in kept):
                 drop[p] = True
             else:
                 kept.append(p)
@@ -518,8 +638,11 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
 
 def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric mean nearest-vertex distance between two small point sets."""
-    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    return 0.5 * float(d.min(axis=1).mean() + d.min(axis=0).mean())
+    # Squared distances summed as np.linalg.norm does; the square root only of the minima
+    # (monotone, so the same values), not of the whole matrix.
+    d = a[:, None, :] - b[None, :, :]
+    sq = np.add.reduce(d * d, axis=2)
+    return 0.5 * float(np.sqrt(sq.min(axis=1)).mean() + np.sqrt(sq.min(axis=0)).mean())
 
 
 def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
@@ -550,7 +673,7 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     tri = valid & (x == y)
     keys = np.sort(np.minimum(u, w) * n + np.maximum(u, w))
     q = np.minimum(x, y) * n + np.maximum(x, y)
-    pos = np.clip(np.searchsorted(keys, q), 0, max(len(keys) - 1, 0))
+    pos = np.minimum(np.searchsorted(keys, q), max(len(keys) - 1, 0))  # searchsorted is >= 0
     sq = valid & (x != y) & (keys[pos] == q)
     return np.bincount(eid[tri | sq], minlength=len(e)) > 0
 
@@ -568,8 +691,8 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     # A short cycle is a component of its own (all degree 2: a loop smaller than a cube,
     # left alone) or passes through a junction and lies within two edges of it: count walks
     # on that neighbourhood only (a few percent of a grid's graph).
-    deg_all = pwl.degrees()
-    ptr, nbr = _adjacency(n, e_all)
+    deg_all = _degrees(pwl)
+    ptr, nbr = _adjacency_of(pwl)
     near = deg_all >= 3
     if not near.any():
         return pwl
@@ -595,7 +718,7 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     rep = np.arange(n)
     lim = cycle_radius * cube_size(resolution)
     changed = False
-    for c in np.unique(lab[member]).tolist():
+    for c in _unique(lab[member]).tolist():
         idx = np.flatnonzero(lab == c)
         centre = v[idx].mean(axis=0)
         if np.max(np.linalg.norm(v[idx] - centre, axis=1)) > lim:
@@ -625,22 +748,22 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         raise ValueError(f"unknown refine option(s): {sorted(unknown)}; known: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
     r = int(resolution)
-    g = clean(pwl, r, o["merge_tol"])
+    g = _track(clean(pwl, r, o["merge_tol"]))
     # Rounds of repairs until a round changes nothing. They terminate: each step is a finite
     # pass, and the loop is capped at max_rounds anyway. Steps return their input object
     # unchanged when they have nothing to do, which is how changes are detected.
     for _ in range(int(o["max_rounds"])):
         start = g
-        g = collapse_small_cycles(g, r, o["cycle_radius"])
-        g = trim_hooks(g, r, o["hook_angle"])
-        g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
-        g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
+        g = _track(collapse_small_cycles(g, r, o["cycle_radius"]))
+        g = _track(trim_hooks(g, r, o["hook_angle"]))
+        g = _track(reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
+        g = _track(bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
         if o["brep"]:
-            g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"])
-        g = remove_spurs(g, r, o["n_p"], brep=False)
-        g = merge_multipaths(g, r, o["delta_p"])
+            g = _track(close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False))
+        g = _track(merge_multipaths(g, r, o["delta_p"]))
         if g is start:
             break
     if o["brep"]:
@@ -648,5 +771,5 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         # leave a new free end there, and peeling again would eat the real curve behind it.
         h = remove_spurs(g, r, o["n_p"], brep=True)
         if h is not g:
-            g = merge_multipaths(h, r, o["delta_p"])
-    return g
+            g = merge_multipaths(_track(h), r, o["delta_p"])
+    return _untrack(g)
