@@ -25,7 +25,7 @@ once (the paper's B-Rep option). All distances are options in units of the cube 
 ``l = 2 / resolution`` (see :data:`DEFAULTS`).
 
 Termination: every step is a single pass over finite arrays (the walks in ``_chain_back``
-take at most ``tangent_steps`` edges), and the rounds are capped at ``max_rounds``; in
+take at most ``tangent_steps`` steps), and the rounds are capped at ``max_rounds``; in
 practice two or three rounds reach the fixed point, as steps that add edges only ever join
 dangling vertices (each addition removes a degree-1 vertex) and the others only remove.
 """
@@ -194,50 +194,52 @@ def _adjacency(n: int, edges: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return ptr, both[order, 1]
 
 
-def _chain_back(v: int, ptr: List[int], nbr: List[int], deg: List[int], steps: int) -> Tuple[int, List[int]]:
-    """Walk from a degree-1 vertex into the graph through degree-2 vertices.
+def _chain_back(ends: np.ndarray, ptr: np.ndarray, nbr: np.ndarray, deg: np.ndarray,
+                steps: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Walk from each degree-1 vertex into the graph through degree-2 vertices (all at once).
 
-    Returns the vertex reached after at most ``steps`` edges and the vertices visited. The walk
-    ends after ``steps`` edges or at a vertex of degree != 2, so it terminates.
+    Returns the vertex each walk reached and its tail, the vertices it visited (its end first;
+    rows padded with -1). A walk takes the first neighbour it did not come from and stops
+    after ``steps`` edges, at a vertex of degree != 2, or where it cannot go on (no such
+    neighbour, or back at its end), so there are at most ``steps`` vectorised moves.
     """
-    prev, cur, seen = -1, v, [v]
-    for _ in range(steps):
-        nxt = -1
-        for k in range(ptr[cur], ptr[cur + 1]):
-            if nbr[k] != prev:
-                nxt = nbr[k]
-                break
-        if nxt < 0 or nxt == v:
+    tails = np.full((len(ends), max(steps, 0) + 1), -1, dtype=np.int64)
+    tails[:, 0] = ends
+    cur, prev = ends.copy(), np.full(len(ends), -1, dtype=np.int64)
+    live = np.arange(len(ends))  # walks still going; their vertex has degree 1 (ends) or 2
+    for s in range(1, steps + 1):
+        if len(live) == 0:
             break
-        prev, cur = cur, nxt
-        seen.append(cur)
-        if deg[cur] != 2:
-            break
-    return cur, seen
+        c, p = cur[live], prev[live]
+        n0 = nbr[ptr[c]]
+        n1 = nbr[ptr[c] + deg[c] - 1]  # the second neighbour (the first again at degree 1)
+        nxt = np.where(n0 != p, n0, np.where(n1 != p, n1, -1))
+        go = (nxt >= 0) & (nxt != ends[live])
+        live, nxt = live[go], nxt[go]
+        prev[live] = cur[live]
+        cur[live] = nxt
+        tails[live, s] = nxt
+        live = live[deg[nxt] == 2]
+    return cur, tails
 
 
-def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
+def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails
-    (memoised: shared, not to be modified)."""
+    (see :func:`_chain_back`; memoised: shared, not to be modified)."""
     return _cached(pwl, ("dangling", steps), lambda: _dangling_uncached(pwl, steps))
 
 
-def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
+def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     deg = _degrees(pwl)
     ends = _frozen(np.flatnonzero(deg == 1))
     if len(ends) == 0:
-        return ends, _frozen(np.zeros((0, 3))), []
+        return ends, _frozen(np.zeros((0, 3))), _frozen(np.zeros((0, max(steps, 0) + 1), dtype=np.int64))
     ptr, nbr = _adjacency_of(pwl)
-    ptr_l, nbr_l, deg_l = ptr.tolist(), nbr.tolist(), deg.tolist()
-    back = np.empty(len(ends), dtype=np.int64)
-    tails = []
-    for i, v in enumerate(ends.tolist()):
-        back[i], seen = _chain_back(v, ptr_l, nbr_l, deg_l, steps)
-        tails.append(seen)
+    back, tails = _chain_back(ends, ptr, nbr, deg, steps)
     t = pwl.vertices[ends] - pwl.vertices[back]
     norm = np.linalg.norm(t, axis=1, keepdims=True)
     t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
-    return ends, _frozen(t), tails
+    return ends, _frozen(t), _frozen(tails)
 
 
 # ---------------------------------------------------------------------- steps
@@ -408,7 +410,7 @@ def bridge(
             s_ = np.einsum("ij,ij->i", d, out[a])
             perp = np.linalg.norm(d - s_[:, None] * out[a], axis=1)
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
-            ok &= np.fromiter((int(qq) not in tails[aa] for qq, aa in zip(q.tolist(), a.tolist())), dtype=bool, count=len(q))
+            ok &= ~np.any(tails[a] == q[:, None], axis=1)  # off the end's own tail
             if ok.any():
                 a, q, dist = a[ok], q[ok], np.linalg.norm(d[ok], axis=1)
                 order = np.lexsort((dist, a))  # per end, nearest first
@@ -451,7 +453,7 @@ def close_ends(
     if len(ends) >= 2:
         pairs = _end_pairs(pwl, ends, 2.0 * reach)
         if len(pairs):
-            keep = [k for k, (a, b) in enumerate(pairs.tolist()) if ends[b] not in tails[a]]
+            keep = ~np.any(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None], axis=1)
             pairs = pairs[keep].reshape(-1, 2)
             d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
             dist = np.linalg.norm(d, axis=1)
@@ -468,7 +470,7 @@ def close_ends(
     if len(rest):
         tree = _vertex_tree(pwl)
         for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
-            own = set(tails[a])
+            own = set(tails[a].tolist())
             best, best_d = -1, np.inf
             for q in near:
                 if q in own:
