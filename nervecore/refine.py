@@ -35,8 +35,7 @@ from __future__ import annotations
 from typing import Dict, List, Tuple
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from .grid import cube_size
@@ -647,6 +646,28 @@ def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     return 0.5 * float(np.sqrt(sq.min(axis=1)).mean() + np.sqrt(sq.min(axis=0)).mean())
 
 
+def _components(k: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Connected components of nodes 0..k-1 joined by edges (a, b): each node's label is the
+    smallest node of its component.
+
+    Vectorised label propagation (with pointer jumping) instead of scipy's csgraph, whose
+    set-up costs far more than these few small clusters. After t passes a node's label is
+    at most the smallest node within t edges, and labels only ever name nodes of their own
+    component, so k passes reach the fixed point (in practice two or three).
+    """
+    lab = np.arange(k)
+    for _ in range(k + 1):
+        low = np.minimum(lab[a], lab[b])
+        new = lab.copy()
+        np.minimum.at(new, a, low)
+        np.minimum.at(new, b, low)
+        new = new[new]  # pointer jumping: a label's own label is no larger and in the same component
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return lab
+
+
 def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     """Which edges (u, w) of a simple graph lie on a triangle or a square.
 
@@ -693,35 +714,33 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     # A short cycle is a component of its own (all degree 2: a loop smaller than a cube,
     # left alone) or passes through a junction and lies within two edges of it: count walks
     # on that neighbourhood only (a few percent of a grid's graph).
-    deg_all = _degrees(pwl)
-    ptr, nbr = _adjacency_of(pwl)
-    near = deg_all >= 3
+    near = _degrees(pwl) >= 3
     if not near.any():
         return pwl
-    for _ in range(2):  # two hops
-        hit = np.zeros(n, dtype=bool)
-        src = np.flatnonzero(near)
-        cnt = ptr[src + 1] - ptr[src]
-        hit[nbr[np.repeat(ptr[src], cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]] = True
-        near |= hit
-    e = e_all[near[e_all[:, 0]] & near[e_all[:, 1]]]
+    a, b = e_all[:, 0], e_all[:, 1]
+    for _ in range(2):  # two hops: the far end of every edge with a near end
+        hit = near.copy()
+        hit[b[near[a]]] = True
+        hit[a[near[b]]] = True
+        near = hit
+    e = e_all[near[a] & near[b]]
     if len(e) < 3:
         return pwl
     on = _on_short_cycle(n, e)
     if not on.any():
         return pwl
-    u, w = e[:, 0], e[:, 1]
-    sub = coo_matrix((np.ones(on.sum()), (u[on], w[on])), shape=(n, n))
-    _, label = connected_components(sub, directed=False)
-    member = np.zeros(n, dtype=bool)
-    member[e[on].ravel()] = True
-    lab = np.where(member, label, -1)
+    # Clusters: the components of the short-cycle edges, each as its sorted vertex ids (they
+    # are disjoint, so the order they are taken in does not matter).
+    cu, cw = e[on, 0], e[on, 1]
+    nodes = _unique(np.concatenate([cu, cw]))
+    lab = _components(len(nodes), np.searchsorted(nodes, cu), np.searchsorted(nodes, cw))
+    order = np.argsort(lab, kind="stable")
+    clusters = np.split(nodes[order], np.flatnonzero(np.diff(lab[order])) + 1)
     v = pwl.vertices.copy()
     rep = np.arange(n)
     lim = cycle_radius * cube_size(resolution)
     changed = False
-    for c in _unique(lab[member]).tolist():
-        idx = np.flatnonzero(lab == c)
+    for idx in clusters:
         centre = v[idx].mean(axis=0)
         if np.max(np.linalg.norm(v[idx] - centre, axis=1)) > lim:
             continue
