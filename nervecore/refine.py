@@ -507,47 +507,45 @@ def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
 
 def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     e = pwl.edges
-    m, n = len(e), pwl.num_vertices
+    m = len(e)
     deg = _degrees(pwl)
     ends = e.ravel()  # slot 2k + s is end s of edge k
-    order = np.argsort(ends, kind="stable")
-    inc_v, inc_e = ends[order], order // 2
-    start = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))])
-    # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s (slot h ^ 1).
-    # At a degree-2 head the path goes on along the half-edge leaving from the vertex's other
-    # slot; elsewhere it stops (the half-edge points to itself). Each path is the union of
+    order = np.argsort(ends, kind="stable")  # slots by vertex
+    start = np.cumsum(deg) - deg  # each vertex's first place in `order`
+    # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s, arriving
+    # through slot h ^ 1. At a degree-2 vertex it goes on along the half-edge leaving from
+    # the vertex's other slot; elsewhere it stops (points to itself). A path is the union of
     # the forward orbits of its edges' two half-edges (a loop: the whole cycle either way).
-    other = np.arange(2 * m)
+    h = np.arange(2 * m)
     first = start[np.flatnonzero(deg == 2)]
     sa, sb = order[first], order[first + 1]
-    other[sa], other[sb] = sb, sa
-    head = np.arange(2 * m) ^ 1
-    jump = np.where(deg[ends[head]] == 2, other[head], np.arange(2 * m))
+    jump = h.copy()
+    jump[sa ^ 1] = sb
+    jump[sb ^ 1] = sa
     # Pointer doubling: after step k, low[h] is the smallest edge index within 2^k steps
     # ahead of h. Once a step changes nothing, no later one can (the minimum ahead is
     # already no larger than the one 2^k further), so low holds each whole orbit's minimum;
     # an orbit has at most 2m half-edges, so log2(2m) + 1 steps always suffice.
-    low = np.arange(2 * m) // 2
+    low = h >> 1
     for _ in range(int(np.log2(max(2 * m, 1))) + 2):
         nxt = np.minimum(low, low[jump])
-        if np.array_equal(nxt, low):
+        if (nxt == low).all():
             break
         low, jump = nxt, jump[jump]
     low = np.minimum(low[0::2], low[1::2])  # smallest edge index of each edge's path
-    root = low == np.arange(m)
-    n_paths = int(np.count_nonzero(root))
-    label = (np.cumsum(root) - 1)[low]
-    # Path ends: edge ends at vertices of degree != 2.
-    term = deg[inc_v] != 2
-    t_lab, t_v = label[inc_e[term]], inc_v[term]
+    rank = np.cumsum(low == h[:m])
+    n_paths = int(rank[-1]) if m else 0
+    label = rank[low] - 1
+    # Path ends: edge ends at vertices of degree != 2, two per open path (none on a loop),
+    # in slot order by vertex.
+    inc_v = ends[order]
+    term = np.flatnonzero(deg[inc_v] != 2)
+    t_lab, t_v = label[order[term] >> 1], inc_v[term]
     o = np.argsort(t_lab, kind="stable")
     t_lab, t_v = t_lab[o], t_v[o]
     end_v = np.full((n_paths, 2), -1, dtype=np.int64)
-    cnt = np.bincount(t_lab, minlength=n_paths)
-    pos = np.cumsum(cnt) - cnt
-    has = cnt == 2  # open paths have exactly two end incidences; loops none
-    end_v[has, 0] = t_v[pos[has]]
-    end_v[has, 1] = t_v[pos[has] + 1]
+    end_v[t_lab[0::2], 0] = t_v[0::2]
+    end_v[t_lab[0::2], 1] = t_v[1::2]
     return label, n_paths, end_v, np.bincount(label, minlength=n_paths)
 
 
