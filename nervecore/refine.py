@@ -626,7 +626,7 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
         kept: List[int] = []
         for k in np.argsort(lengths, kind="stable").tolist():  # shortest first
             p = paths[k]
-            if any(_mean_distance(pts[p], pts[q]) < lim for q in kept):
+            if any(_closer_than(pts[p], pts[q], lim) for q in kept):
                 drop[p] = True
             else:
                 kept.append(p)
@@ -635,13 +635,34 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     return _compact(v, pwl.edges[~drop[label]])
 
 
+def _closer_than(a: np.ndarray, b: np.ndarray, lim: float) -> bool:
+    """``_mean_distance(a, b) < lim``, without the |a| x |b| distances where a lower bound
+    already reaches ``lim``.
+
+    Each point's nearest point of the other set is at least as far as that set's bounding
+    box, so half the mean distance from the larger set to the smaller set's box bounds the
+    symmetric mean from below. Both are sums of a few hundred rounded terms at most (relative
+    error far below 1e-12), so a bound above ``lim`` by the 1e-9 margin decides exactly what
+    the full computation would; far-apart long paths are the common case it saves.
+    """
+    if len(a) * len(b) > 256:
+        if len(a) < len(b):
+            a, b = b, a
+        gap = np.maximum(np.maximum(b.min(axis=0) - a, a - b.max(axis=0)), 0.0)
+        if 0.5 * float(np.add.reduce(np.sqrt(np.add.reduce(gap * gap, axis=1)))) / len(a) >= lim * (1.0 + 1e-9):
+            return False
+    return _mean_distance(a, b) < lim
+
+
 def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric mean nearest-vertex distance between two small point sets."""
     # Squared distances summed as np.linalg.norm does; the square root only of the minima
     # (monotone, so the same values), not of the whole matrix.
     d = a[:, None, :] - b[None, :, :]
     sq = np.add.reduce(d * d, axis=2)
-    return 0.5 * float(np.sqrt(sq.min(axis=1)).mean() + np.sqrt(sq.min(axis=0)).mean())
+    # np.add.reduce(x) / len(x) is what ndarray.mean computes, without its Python wrapper.
+    ra, rb = np.sqrt(sq.min(axis=1)), np.sqrt(sq.min(axis=0))
+    return 0.5 * float(np.add.reduce(ra) / len(ra) + np.add.reduce(rb) / len(rb))
 
 
 def _components(k: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
