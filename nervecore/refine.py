@@ -170,9 +170,21 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _slot_order(pwl: PWL) -> np.ndarray:
+    """The edge-end slots (slot 2k + s: end s of edge k) sorted by vertex, stable; memoised."""
+    return _cached(pwl, "slots", lambda: _frozen(np.argsort(pwl.edges.ravel(), kind="stable")))
+
+
 def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
-    """:func:`_adjacency` of ``pwl``, memoised."""
-    return _cached(pwl, "adj", lambda: tuple(map(_frozen, _adjacency(pwl.num_vertices, pwl.edges))))
+    """CSR neighbour lists (indptr, indices) of ``pwl``, memoised; built from the slot order
+    :func:`_path_summary` shares. Its users (the walks of :func:`_chain_back`, the hooks of
+    :func:`trim_hooks`) look at vertices of degree 1 or 2 whose neighbours they tell apart by
+    value, so the order within a list does not matter."""
+    def make() -> Tuple[np.ndarray, np.ndarray]:
+        deg = _degrees(pwl)
+        ptr = np.concatenate([[0], np.cumsum(deg)])
+        return _frozen(ptr), _frozen(pwl.edges.ravel()[_slot_order(pwl) ^ 1])
+    return _cached(pwl, "adj", make)
 
 
 def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
@@ -510,7 +522,7 @@ def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.nd
     m = len(e)
     deg = _degrees(pwl)
     ends = e.ravel()  # slot 2k + s is end s of edge k
-    order = np.argsort(ends, kind="stable")  # slots by vertex
+    order = _slot_order(pwl)
     start = np.cumsum(deg) - deg  # each vertex's first place in `order`
     # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s, arriving
     # through slot h ^ 1. At a degree-2 vertex it goes on along the half-edge leaving from
