@@ -590,54 +590,51 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
     deg = _degrees(pwl)
-    if pwl.num_edges == 0 or np.count_nonzero(deg > 2) < 1:
+    if pwl.num_edges == 0 or not (deg > 2).any():
         return pwl  # multi-paths need junctions
     label, n_paths, end_v, _ = _path_summary(pwl)
     v = pwl.vertices
     lim = delta_p * cube_size(resolution)
-    open_ = end_v[:, 0] >= 0
-    both = open_ & (deg[np.maximum(end_v[:, 0], 0)] > 2) & (deg[np.maximum(end_v[:, 1], 0)] > 2)
-    cand = np.flatnonzero(both)
+    e0, e1 = end_v[:, 0], end_v[:, 1]
+    cand = np.flatnonzero((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2))  # loops (-1) masked off
     if len(cand) == 0:
         return pwl
-    ec = end_v[cand]
-    key = np.stack([np.minimum(ec[:, 0], ec[:, 1]), np.maximum(ec[:, 0], ec[:, 1])], axis=1)
-    flat_key = key[:, 0] * (int(pwl.num_vertices) + 1) + key[:, 1]  # 1-D keys: fast unique
-    inv, counts = _group(flat_key)
-    loops = cand[key[:, 0] == key[:, 1]]
-    multi = cand[(counts[inv] > 1) & (key[:, 0] != key[:, 1])]
+    lo, hi = np.minimum(e0[cand], e1[cand]), np.maximum(e0[cand], e1[cand])
+    inv, counts = _group(lo * (int(pwl.num_vertices) + 1) + hi)  # 1-D keys: fast grouping
+    is_loop = lo == hi
+    grouped = (counts[inv] > 1) & ~is_loop
+    loops, multi = cand[is_loop], cand[grouped]
     if len(loops) == 0 and len(multi) == 0:
         return pwl
-    # The edges (increasing index) and the sorted vertex ids of just the paths compared below,
-    # all at once rather than path by path.
+    # The edges (increasing index), edge lengths and sorted vertex ids of just the paths
+    # compared below, all at once rather than path by path.
     need = np.zeros(n_paths, dtype=bool)
     need[loops] = True
     need[multi] = True
     e_need = np.flatnonzero(need[label])
     e_need = e_need[np.argsort(label[e_need], kind="stable")]  # by path, then edge index
     lab = label[e_need]
+    ends = pwl.edges[e_need]
+    lengths_need = np.linalg.norm(v[ends[:, 1]] - v[ends[:, 0]], axis=1)  # as PWL.edge_lengths
     n_v = int(pwl.num_vertices)
-    vkey = _unique(np.repeat(lab, 2) * n_v + pwl.edges[e_need].ravel())
+    vkey = _unique(np.repeat(lab, 2) * n_v + ends.ravel())
+    vids = vkey % n_v
     p_need = np.flatnonzero(need).tolist()
-    edge_split = np.split(e_need, np.flatnonzero(np.diff(lab)) + 1)
-    vert_split = np.split(vkey % n_v, np.flatnonzero(np.diff(vkey // n_v)) + 1)
-    path_edges = dict(zip(p_need, edge_split))
-    pts = {p: v[vs] for p, vs in zip(p_need, vert_split)}  # each path's vertices, once
-    edge_len = pwl.edge_lengths()
+    e_cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
+    v_cut = np.concatenate([[0], np.flatnonzero(np.diff(vkey // n_v)) + 1, [len(vkey)]]).tolist()
+    length = {p: float(lengths_need[i:j].sum()) for p, i, j in zip(p_need, e_cut, e_cut[1:])}
+    pts = {p: v[vids[i:j]] for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
 
     drop = np.zeros(n_paths, dtype=bool)
     for p in loops.tolist():
         if np.max(np.linalg.norm(pts[p] - v[end_v[p, 0]], axis=1)) < lim:
             drop[p] = True
     groups: Dict[int, List[int]] = {}
-    for p, g in zip(cand.tolist(), inv.tolist()):
-        if counts[g] > 1 and end_v[p, 0] != end_v[p, 1]:
-            groups.setdefault(g, []).append(p)
+    for p, g in zip(multi.tolist(), inv[grouped].tolist()):
+        groups.setdefault(g, []).append(p)
     for paths in groups.values():
-        lengths = [float(edge_len[path_edges[p]].sum()) for p in paths]
         kept: List[int] = []
-        for k in np.argsort(lengths, kind="stable").tolist():  # shortest first
-            p = paths[k]
+        for p in sorted(paths, key=length.__getitem__):  # shortest first (stable: ties by path)
             if any(_closer_than(pts[p], pts[q], lim) for q in kept):
                 drop[p] = True
             else:
@@ -707,8 +704,11 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     walk counts instead: (A^2)_uw > 0, or (A^3)_uw above the deg(u) + deg(w) - 1
     back-and-forth walks.
     """
-    ptr, nbr = _adjacency(n, e)
-    deg = np.diff(ptr)
+    # Neighbour lists (their order does not matter here: only which pairs exist).
+    flat = e.ravel()
+    deg = np.bincount(flat, minlength=n)
+    ptr = np.cumsum(deg) - deg
+    nbr = flat[np.argsort(flat, kind="stable") ^ 1]
     u, w = e[:, 0], e[:, 1]
     pairs = deg[u] * deg[w]
     total = int(pairs.sum())
@@ -721,8 +721,9 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     eid = np.repeat(np.arange(len(e)), pairs)
     k = np.arange(total) - np.repeat(np.cumsum(pairs) - pairs, pairs)
     cw = deg[w][eid]
-    x = nbr[ptr[u][eid] + k // cw]
-    y = nbr[ptr[w][eid] + k % cw]
+    kx, ky = np.divmod(k, cw)
+    x = nbr[ptr[u][eid] + kx]
+    y = nbr[ptr[w][eid] + ky]
     valid = (x != w[eid]) & (y != u[eid])
     tri = valid & (x == y)
     keys = np.sort(np.minimum(u, w) * n + np.maximum(u, w))
@@ -766,7 +767,9 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     nodes = _unique(np.concatenate([cu, cw]))
     lab = _components(len(nodes), np.searchsorted(nodes, cu), np.searchsorted(nodes, cw))
     order = np.argsort(lab, kind="stable")
-    clusters = np.split(nodes[order], np.flatnonzero(np.diff(lab[order])) + 1)
+    members, lab = nodes[order], lab[order]
+    cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
+    clusters = [members[i:j] for i, j in zip(cut, cut[1:])]
     v = pwl.vertices.copy()
     rep = np.arange(n)
     lim = cycle_radius * cube_size(resolution)
