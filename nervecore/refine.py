@@ -32,7 +32,7 @@ dangling vertices (each addition removes a degree-1 vertex) and the others only 
 
 from __future__ import annotations
 
-from typing import Dict, List, Tuple
+from typing import Any, Callable, Dict, Hashable, List, Tuple
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -82,6 +82,8 @@ DEFAULTS: Dict[str, float] = {
 
 # ---------------------------------------------------------------------- graph helpers
 _OBLIQUE = np.array([0.5773502691896258, 0.5773502691896257, 0.5773502691896259]) + [1e-3, -2e-3, 1e-3]
+
+
 def _unique(a: np.ndarray) -> np.ndarray:
     """``np.unique`` of a 1-D integer array: sort and drop repeats (several times faster on
     the small arrays here)."""
@@ -153,21 +155,23 @@ def _untrack(pwl: PWL) -> PWL:
     return pwl
 
 
-def _cached(pwl: PWL, key, make):
-    """``make()``, memoised under ``key`` for this graph (read-only arrays: shared)."""
+def _cached(pwl: PWL, key: Hashable, make: Callable[[], Any]) -> Any:
+    """``make()``, memoised under ``key`` for this graph."""
     memo = _memo(pwl)
     if key not in memo:
         memo[key] = make()
     return memo[key]
 
 
-def _degrees(pwl: PWL) -> np.ndarray:
-    return _cached(pwl, "deg", lambda: _frozen(pwl.degrees()))
-
-
 def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only: memoised arrays are shared between steps."""
     a.setflags(write=False)
     return a
+
+
+def _degrees(pwl: PWL) -> np.ndarray:
+    """:meth:`PWL.degrees`, memoised."""
+    return _cached(pwl, "deg", lambda: _frozen(pwl.degrees()))
 
 
 def _slot_order(pwl: PWL) -> np.ndarray:
@@ -190,19 +194,13 @@ def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
 def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
     """``cKDTree(v[ends]).query_pairs(radius)`` for the degree-1 vertices ``ends``, memoised."""
     tree = _cached(pwl, "end_tree", lambda: cKDTree(pwl.vertices[ends]))
-    return _cached(pwl, ("end_pairs", radius), lambda: _frozen(tree.query_pairs(radius, output_type="ndarray")))
+    return _cached(pwl, ("end_pairs", radius),
+                   lambda: _frozen(tree.query_pairs(radius, output_type="ndarray")))
 
 
 def _vertex_tree(pwl: PWL) -> cKDTree:
+    """A KD-tree of all vertices, memoised (bridge and close_ends often query the same graph)."""
     return _cached(pwl, "tree", lambda: cKDTree(pwl.vertices))
-
-
-def _adjacency(n: int, edges: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """CSR neighbour lists (indptr (n+1,), indices) of an undirected edge list."""
-    both = np.concatenate([edges, edges[:, ::-1]]) if len(edges) else np.zeros((0, 2), dtype=np.int64)
-    order = np.argsort(both[:, 0], kind="stable")
-    ptr = np.concatenate([[0], np.cumsum(np.bincount(both[:, 0], minlength=n))])
-    return ptr, both[order, 1]
 
 
 def _chain_back(ends: np.ndarray, ptr: np.ndarray, nbr: np.ndarray, deg: np.ndarray,
@@ -658,7 +656,8 @@ def _closer_than(a: np.ndarray, b: np.ndarray, lim: float) -> bool:
         if len(a) < len(b):
             a, b = b, a
         gap = np.maximum(np.maximum(b.min(axis=0) - a, a - b.max(axis=0)), 0.0)
-        if 0.5 * float(np.add.reduce(np.sqrt(np.add.reduce(gap * gap, axis=1)))) / len(a) >= lim * (1.0 + 1e-9):
+        bound = 0.5 * float(np.add.reduce(np.sqrt(np.add.reduce(gap * gap, axis=1)))) / len(a)
+        if bound >= lim * (1.0 + 1e-9):
             return False
     return _mean_distance(a, b) < lim
 
