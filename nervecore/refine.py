@@ -25,18 +25,17 @@ once (the paper's B-Rep option). All distances are options in units of the cube 
 ``l = 2 / resolution`` (see :data:`DEFAULTS`).
 
 Termination: every step is a single pass over finite arrays (the walks in ``_chain_back``
-take at most ``tangent_steps`` edges), and the rounds are capped at ``max_rounds``; in
+take at most ``tangent_steps`` steps), and the rounds are capped at ``max_rounds``; in
 practice two or three rounds reach the fixed point, as steps that add edges only ever join
 dangling vertices (each addition removes a degree-1 vertex) and the others only remove.
 """
 
 from __future__ import annotations
 
-from typing import Dict, List, Tuple
+from typing import Any, Callable, Dict, Hashable, List, Tuple
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from .grid import cube_size
@@ -83,16 +82,40 @@ DEFAULTS: Dict[str, float] = {
 
 # ---------------------------------------------------------------------- graph helpers
 _OBLIQUE = np.array([0.5773502691896258, 0.5773502691896257, 0.5773502691896259]) + [1e-3, -2e-3, 1e-3]
+
+
+def _unique(a: np.ndarray) -> np.ndarray:
+    """``np.unique`` of a 1-D integer array: sort and drop repeats (several times faster on
+    the small arrays here)."""
+    a = np.sort(a)
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if len(a) else a
+
+
+def _group(a: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """``np.unique(a, return_inverse=True, return_counts=True)[1:]`` of a 1-D integer array."""
+    if len(a) == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = np.argsort(a, kind="stable")
+    s = a[order]
+    new = np.concatenate([[True], s[1:] != s[:-1]])
+    inv = np.empty(len(a), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return inv, np.diff(np.flatnonzero(np.concatenate([new, [True]])))
+
+
 def _simple_edges(edges: np.ndarray) -> np.ndarray:
     """Edges without self-loops and duplicates, each stored as (min, max), sorted."""
     if len(edges) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    e = np.sort(edges, axis=1)
-    e = e[e[:, 0] != e[:, 1]]
-    if len(e) == 0:
+    a = np.minimum(edges[:, 0], edges[:, 1]).astype(np.int64)  # row sort, without np.sort's per-row calls
+    b = np.maximum(edges[:, 0], edges[:, 1]).astype(np.int64)
+    loop = a == b
+    if loop.any():
+        a, b = a[~loop], b[~loop]
+    if len(a) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    n = int(e.max()) + 1
-    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])  # 1-D keys: much faster than axis=0
+    n = int(b.max()) + 1
+    key = _unique(a * n + b)  # 1-D keys: much faster than axis=0
     return np.stack([key // n, key % n], axis=1)
 
 
@@ -104,53 +127,128 @@ def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
     return PWL(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
 
 
-def _adjacency(n: int, edges: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """CSR neighbour lists (indptr (n+1,), indices) of an undirected edge list."""
-    both = np.concatenate([edges, edges[:, ::-1]]) if len(edges) else np.zeros((0, 2), dtype=np.int64)
-    order = np.argsort(both[:, 0], kind="stable")
-    ptr = np.concatenate([[0], np.cumsum(np.bincount(both[:, 0], minlength=n))])
-    return ptr, both[order, 1]
+# Steps that find nothing to do return their input object, so the steps after them would
+# recompute the same degrees, adjacency, dangling ends and paths. refine() attaches a memo
+# dict to every graph it passes between steps (a private attribute: PWL is frozen and its
+# arrays are never changed after construction); these graphs live only inside refine(),
+# which drops the memo from the graph it returns, so no memo can go stale. Any other graph
+# gets a throwaway dict (nothing is cached across calls of a public step).
+_MEMO = "_refine_memo"
 
 
-def _chain_back(v: int, ptr: List[int], nbr: List[int], deg: List[int], steps: int) -> Tuple[int, List[int]]:
-    """Walk from a degree-1 vertex into the graph through degree-2 vertices.
+def _memo(pwl: PWL) -> Dict:
+    """The memo dict refine() attached to ``pwl``, or a throwaway one."""
+    m = pwl.__dict__.get(_MEMO)
+    return {} if m is None else m
 
-    Returns the vertex reached after at most ``steps`` edges and the vertices visited. The walk
-    ends after ``steps`` edges or at a vertex of degree != 2, so it terminates.
+
+def _track(pwl: PWL) -> PWL:
+    """Attach a memo to a graph refine() is about to pass to its steps (once)."""
+    if _MEMO not in pwl.__dict__:
+        object.__setattr__(pwl, _MEMO, {})
+    return pwl
+
+
+def _untrack(pwl: PWL) -> PWL:
+    """Drop the memo of the graph refine() returns (the caller owns it from now on)."""
+    pwl.__dict__.pop(_MEMO, None)
+    return pwl
+
+
+def _cached(pwl: PWL, key: Hashable, make: Callable[[], Any]) -> Any:
+    """``make()``, memoised under ``key`` for this graph."""
+    memo = _memo(pwl)
+    if key not in memo:
+        memo[key] = make()
+    return memo[key]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only: memoised arrays are shared between steps."""
+    a.setflags(write=False)
+    return a
+
+
+def _degrees(pwl: PWL) -> np.ndarray:
+    """:meth:`PWL.degrees`, memoised."""
+    return _cached(pwl, "deg", lambda: _frozen(pwl.degrees()))
+
+
+def _slot_order(pwl: PWL) -> np.ndarray:
+    """The edge-end slots (slot 2k + s: end s of edge k) sorted by vertex, stable; memoised."""
+    return _cached(pwl, "slots", lambda: _frozen(np.argsort(pwl.edges.ravel(), kind="stable")))
+
+
+def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
+    """CSR neighbour lists (indptr, indices) of ``pwl``, memoised; built from the slot order
+    :func:`_path_summary` shares. Its users (the walks of :func:`_chain_back`, the hooks of
+    :func:`trim_hooks`) look at vertices of degree 1 or 2 whose neighbours they tell apart by
+    value, so the order within a list does not matter."""
+    def make() -> Tuple[np.ndarray, np.ndarray]:
+        deg = _degrees(pwl)
+        ptr = np.concatenate([[0], np.cumsum(deg)])
+        return _frozen(ptr), _frozen(pwl.edges.ravel()[_slot_order(pwl) ^ 1])
+    return _cached(pwl, "adj", make)
+
+
+def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
+    """``cKDTree(v[ends]).query_pairs(radius)`` for the degree-1 vertices ``ends``, memoised."""
+    tree = _cached(pwl, "end_tree", lambda: cKDTree(pwl.vertices[ends]))
+    return _cached(pwl, ("end_pairs", radius),
+                   lambda: _frozen(tree.query_pairs(radius, output_type="ndarray")))
+
+
+def _vertex_tree(pwl: PWL) -> cKDTree:
+    """A KD-tree of all vertices, memoised (bridge and close_ends often query the same graph)."""
+    return _cached(pwl, "tree", lambda: cKDTree(pwl.vertices))
+
+
+def _chain_back(ends: np.ndarray, ptr: np.ndarray, nbr: np.ndarray, deg: np.ndarray,
+                steps: int) -> Tuple[np.ndarray, np.ndarray]:
+    """Walk from each degree-1 vertex into the graph through degree-2 vertices (all at once).
+
+    Returns the vertex each walk reached and its tail, the vertices it visited (its end first;
+    rows padded with -1). A walk takes the first neighbour it did not come from and stops
+    after ``steps`` edges, at a vertex of degree != 2, or where it cannot go on (no such
+    neighbour, or back at its end), so there are at most ``steps`` vectorised moves.
     """
-    prev, cur, seen = -1, v, [v]
-    for _ in range(steps):
-        nxt = -1
-        for k in range(ptr[cur], ptr[cur + 1]):
-            if nbr[k] != prev:
-                nxt = nbr[k]
-                break
-        if nxt < 0 or nxt == v:
+    tails = np.full((len(ends), max(steps, 0) + 1), -1, dtype=np.int64)
+    tails[:, 0] = ends
+    cur, prev = ends.copy(), np.full(len(ends), -1, dtype=np.int64)
+    live = np.arange(len(ends))  # walks still going; their vertex has degree 1 (ends) or 2
+    for s in range(1, steps + 1):
+        if len(live) == 0:
             break
-        prev, cur = cur, nxt
-        seen.append(cur)
-        if deg[cur] != 2:
-            break
-    return cur, seen
+        c, p = cur[live], prev[live]
+        n0 = nbr[ptr[c]]
+        n1 = nbr[ptr[c] + deg[c] - 1]  # the second neighbour (the first again at degree 1)
+        nxt = np.where(n0 != p, n0, np.where(n1 != p, n1, -1))
+        go = (nxt >= 0) & (nxt != ends[live])
+        live, nxt = live[go], nxt[go]
+        prev[live] = cur[live]
+        cur[live] = nxt
+        tails[live, s] = nxt
+        live = live[deg[nxt] == 2]
+    return cur, tails
 
 
-def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, List[List[int]]]:
-    """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails."""
-    deg = pwl.degrees()
-    ends = np.flatnonzero(deg == 1)
+def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails
+    (see :func:`_chain_back`; memoised: shared, not to be modified)."""
+    return _cached(pwl, ("dangling", steps), lambda: _dangling_uncached(pwl, steps))
+
+
+def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    deg = _degrees(pwl)
+    ends = _frozen(np.flatnonzero(deg == 1))
     if len(ends) == 0:
-        return ends, np.zeros((0, 3)), []
-    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
-    ptr_l, nbr_l, deg_l = ptr.tolist(), nbr.tolist(), deg.tolist()
-    back = np.empty(len(ends), dtype=np.int64)
-    tails = []
-    for i, v in enumerate(ends.tolist()):
-        back[i], seen = _chain_back(v, ptr_l, nbr_l, deg_l, steps)
-        tails.append(seen)
+        return ends, _frozen(np.zeros((0, 3))), _frozen(np.zeros((0, max(steps, 0) + 1), dtype=np.int64))
+    ptr, nbr = _adjacency_of(pwl)
+    back, tails = _chain_back(ends, ptr, nbr, deg, steps)
     t = pwl.vertices[ends] - pwl.vertices[back]
     norm = np.linalg.norm(t, axis=1, keepdims=True)
     t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
-    return ends, t, tails
+    return ends, _frozen(t), _frozen(tails)
 
 
 # ---------------------------------------------------------------------- steps
@@ -184,11 +282,11 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
     rule applies; without the hook the end is found and reconnected. One pass: each hook
     costs at most one cube of curve.
     """
-    deg = pwl.degrees()
+    deg = _degrees(pwl)
     ends = np.flatnonzero(deg == 1)
     if len(ends) == 0:
         return pwl
-    ptr, nbr = _adjacency(pwl.num_vertices, pwl.edges)
+    ptr, nbr = _adjacency_of(pwl)
     u = nbr[ptr[ends]]
     ok = deg[u] == 2
     ends, u = ends[ok], u[ok]
@@ -225,7 +323,7 @@ def reconnect(
     if len(ends) < 2:
         return pwl
     pos = pwl.vertices[ends]
-    pairs = cKDTree(pos).query_pairs(delta_r * cube_size(resolution), output_type="ndarray")
+    pairs = _end_pairs(pwl, ends, delta_r * cube_size(resolution))
     if len(pairs) == 0:
         return pwl
     i, j = pairs[:, 0], pairs[:, 1]
@@ -282,7 +380,7 @@ def bridge(
 
     # Corners: closest approach of two rays p_a + s o_a, p_b + u o_b with s, u in (0, reach].
     if len(ends) >= 2:
-        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
+        pairs = _end_pairs(pwl, ends, 2.0 * reach)
         cand = []
         for a, b in pairs.tolist():
             oa, ob = out[a], out[b]
@@ -312,7 +410,7 @@ def bridge(
     # query around the ray's midpoint, then the ray tests on all candidates at once.
     free = np.flatnonzero(~used & np.any(out != 0, axis=1))
     if len(free):
-        near = cKDTree(v).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
+        near = _vertex_tree(pwl).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
         owner = np.repeat(np.arange(len(free)), [len(x) for x in near])
         q = np.fromiter((i for x in near for i in x), dtype=np.int64, count=len(owner))
         if len(q):
@@ -321,7 +419,7 @@ def bridge(
             s_ = np.einsum("ij,ij->i", d, out[a])
             perp = np.linalg.norm(d - s_[:, None] * out[a], axis=1)
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
-            ok &= np.fromiter((int(qq) not in tails[aa] for qq, aa in zip(q.tolist(), a.tolist())), dtype=bool, count=len(q))
+            ok &= ~np.any(tails[a] == q[:, None], axis=1)  # off the end's own tail
             if ok.any():
                 a, q, dist = a[ok], q[ok], np.linalg.norm(d[ok], axis=1)
                 order = np.lexsort((dist, a))  # per end, nearest first
@@ -362,9 +460,9 @@ def close_ends(
     new_e: List[Tuple[int, int]] = []
     used = np.zeros(len(ends), dtype=bool)
     if len(ends) >= 2:
-        pairs = cKDTree(pos).query_pairs(2.0 * reach, output_type="ndarray")
+        pairs = _end_pairs(pwl, ends, 2.0 * reach)
         if len(pairs):
-            keep = [k for k, (a, b) in enumerate(pairs.tolist()) if ends[b] not in tails[a]]
+            keep = ~np.any(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None], axis=1)
             pairs = pairs[keep].reshape(-1, 2)
             d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
             dist = np.linalg.norm(d, axis=1)
@@ -379,9 +477,9 @@ def close_ends(
                 new_e.append((int(ends[a]), int(ends[b])))
     rest = np.flatnonzero(~used)
     if len(rest):
-        tree = cKDTree(v)
+        tree = _vertex_tree(pwl)
         for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
-            own = set(tails[a])
+            own = set(tails[a].tolist())
             best, best_d = -1, np.inf
             for q in near:
                 if q in own:
@@ -406,36 +504,58 @@ def close_ends(
 
 
 def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
-    """The paths of a simple graph without walking it (vectorised).
+    """The paths of a simple graph without walking it (vectorised; memoised).
 
-    Two edges belong to the same path exactly when they share a degree-2 vertex, so the
-    paths are the connected components of that edge-adjacency. Returns the path label of
-    every edge, the number of paths, each path's two end vertices (P, 2) (-1 for loops of
-    degree-2 vertices) and each path's edge count.
+    Two edges belong to the same path exactly when they share a degree-2 vertex. Paths are
+    numbered 0.. in order of their smallest edge index. Returns the path label of every edge,
+    the number of paths, each path's two end vertices (P, 2) (-1 for loops of degree-2
+    vertices) and each path's edge count.
     """
+    return _cached(pwl, "paths", lambda: tuple(_frozen(a) if isinstance(a, np.ndarray) else a
+                                                for a in _path_summary_uncached(pwl)))
+
+
+def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     e = pwl.edges
-    m, n = len(e), pwl.num_vertices
-    deg = pwl.degrees()
-    ends = e.ravel()
-    order = np.argsort(ends, kind="stable")
-    inc_v, inc_e = ends[order], order // 2
-    start = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))])
-    two = np.flatnonzero(deg == 2)
-    first = start[two]
-    link_a, link_b = inc_e[first], inc_e[first + 1]
-    adj = coo_matrix((np.ones(len(two)), (link_a, link_b)), shape=(m, m))
-    n_paths, label = connected_components(adj, directed=False)
-    # Path ends: edge ends at vertices of degree != 2.
-    term = deg[inc_v] != 2
-    t_lab, t_v = label[inc_e[term]], inc_v[term]
+    m = len(e)
+    deg = _degrees(pwl)
+    ends = e.ravel()  # slot 2k + s is end s of edge k
+    order = _slot_order(pwl)
+    start = np.cumsum(deg) - deg  # each vertex's first place in `order`
+    # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s, arriving
+    # through slot h ^ 1. At a degree-2 vertex it goes on along the half-edge leaving from
+    # the vertex's other slot; elsewhere it stops (points to itself). A path is the union of
+    # the forward orbits of its edges' two half-edges (a loop: the whole cycle either way).
+    h = np.arange(2 * m)
+    first = start[np.flatnonzero(deg == 2)]
+    sa, sb = order[first], order[first + 1]
+    jump = h.copy()
+    jump[sa ^ 1] = sb
+    jump[sb ^ 1] = sa
+    # Pointer doubling: after step k, low[h] is the smallest edge index within 2^k steps
+    # ahead of h. Once a step changes nothing, no later one can (the minimum ahead is
+    # already no larger than the one 2^k further), so low holds each whole orbit's minimum;
+    # an orbit has at most 2m half-edges, so log2(2m) + 1 steps always suffice.
+    low = h >> 1
+    for _ in range(int(np.log2(max(2 * m, 1))) + 2):
+        nxt = np.minimum(low, low[jump])
+        if (nxt == low).all():
+            break
+        low, jump = nxt, jump[jump]
+    low = np.minimum(low[0::2], low[1::2])  # smallest edge index of each edge's path
+    rank = np.cumsum(low == h[:m])
+    n_paths = int(rank[-1]) if m else 0
+    label = rank[low] - 1
+    # Path ends: edge ends at vertices of degree != 2, two per open path (none on a loop),
+    # in slot order by vertex.
+    inc_v = ends[order]
+    term = np.flatnonzero(deg[inc_v] != 2)
+    t_lab, t_v = label[order[term] >> 1], inc_v[term]
     o = np.argsort(t_lab, kind="stable")
     t_lab, t_v = t_lab[o], t_v[o]
     end_v = np.full((n_paths, 2), -1, dtype=np.int64)
-    cnt = np.bincount(t_lab, minlength=n_paths)
-    pos = np.cumsum(cnt) - cnt
-    has = cnt == 2  # open paths have exactly two end incidences; loops none
-    end_v[has, 0] = t_v[pos[has]]
-    end_v[has, 1] = t_v[pos[has] + 1]
+    end_v[t_lab[0::2], 0] = t_v[0::2]
+    end_v[t_lab[0::2], 1] = t_v[1::2]
     return label, n_paths, end_v, np.bincount(label, minlength=n_paths)
 
 
@@ -447,7 +567,7 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     vertices are kept either way (a curve whose ends were lost is still a curve); shorter
     isolated paths only with ``isolated`` (refine keeps them until the gap closure had its
     chance: a piece between two gaps is a curve's middle)."""
-    deg = pwl.degrees()
+    deg = _degrees(pwl)
     if pwl.num_edges == 0 or not np.any(deg == 1):
         return pwl  # no dangling vertex, no protruding path
     label, n_paths, end_v, n_edges = _path_summary(pwl)
@@ -467,47 +587,53 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     """Paper step 3: of several paths joining the same two endpoints (degree > 2) whose
     symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
-    deg = pwl.degrees()
-    if pwl.num_edges == 0 or np.count_nonzero(deg > 2) < 1:
+    deg = _degrees(pwl)
+    if pwl.num_edges == 0 or not (deg > 2).any():
         return pwl  # multi-paths need junctions
     label, n_paths, end_v, _ = _path_summary(pwl)
     v = pwl.vertices
     lim = delta_p * cube_size(resolution)
-    open_ = end_v[:, 0] >= 0
-    both = open_ & (deg[np.maximum(end_v[:, 0], 0)] > 2) & (deg[np.maximum(end_v[:, 1], 0)] > 2)
-    cand = np.flatnonzero(both)
+    e0, e1 = end_v[:, 0], end_v[:, 1]
+    cand = np.flatnonzero((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2))  # loops (-1) masked off
     if len(cand) == 0:
         return pwl
-    key = np.sort(end_v[cand], axis=1)
-    flat_key = key[:, 0] * (int(pwl.num_vertices) + 1) + key[:, 1]  # 1-D keys: fast unique
-    _, inv, counts = np.unique(flat_key, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    loops = cand[key[:, 0] == key[:, 1]]
-    multi = cand[(counts[inv] > 1) & (key[:, 0] != key[:, 1])]
+    lo, hi = np.minimum(e0[cand], e1[cand]), np.maximum(e0[cand], e1[cand])
+    inv, counts = _group(lo * (int(pwl.num_vertices) + 1) + hi)  # 1-D keys: fast grouping
+    is_loop = lo == hi
+    grouped = (counts[inv] > 1) & ~is_loop
+    loops, multi = cand[is_loop], cand[grouped]
     if len(loops) == 0 and len(multi) == 0:
         return pwl
-    order = np.argsort(label, kind="stable")
-    cnt = np.bincount(label, minlength=n_paths)
-    pstart = np.cumsum(cnt) - cnt
-    edge_len = pwl.edge_lengths()
-
-    def verts(p: int) -> np.ndarray:
-        return np.unique(pwl.edges[order[pstart[p] : pstart[p] + cnt[p]]].ravel())
+    # The edges (increasing index), edge lengths and sorted vertex ids of just the paths
+    # compared below, all at once rather than path by path.
+    need = np.zeros(n_paths, dtype=bool)
+    need[loops] = True
+    need[multi] = True
+    e_need = np.flatnonzero(need[label])
+    e_need = e_need[np.argsort(label[e_need], kind="stable")]  # by path, then edge index
+    lab = label[e_need]
+    ends = pwl.edges[e_need]
+    lengths_need = np.linalg.norm(v[ends[:, 1]] - v[ends[:, 0]], axis=1)  # as PWL.edge_lengths
+    n_v = int(pwl.num_vertices)
+    vkey = _unique(np.repeat(lab, 2) * n_v + ends.ravel())
+    vids = vkey % n_v
+    p_need = np.flatnonzero(need).tolist()
+    e_cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
+    v_cut = np.concatenate([[0], np.flatnonzero(np.diff(vkey // n_v)) + 1, [len(vkey)]]).tolist()
+    length = {p: float(lengths_need[i:j].sum()) for p, i, j in zip(p_need, e_cut, e_cut[1:])}
+    pts = {p: v[vids[i:j]] for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
 
     drop = np.zeros(n_paths, dtype=bool)
     for p in loops.tolist():
-        if np.max(np.linalg.norm(v[verts(p)] - v[end_v[p, 0]], axis=1)) < lim:
+        if np.max(np.linalg.norm(pts[p] - v[end_v[p, 0]], axis=1)) < lim:
             drop[p] = True
     groups: Dict[int, List[int]] = {}
-    for p, g in zip(cand.tolist(), inv.tolist()):
-        if counts[g] > 1 and end_v[p, 0] != end_v[p, 1]:
-            groups.setdefault(g, []).append(p)
+    for p, g in zip(multi.tolist(), inv[grouped].tolist()):
+        groups.setdefault(g, []).append(p)
     for paths in groups.values():
-        lengths = [float(edge_len[order[pstart[p] : pstart[p] + cnt[p]]].sum()) for p in paths]
         kept: List[int] = []
-        for k in np.argsort(lengths, kind="stable").tolist():  # shortest first
-            p = paths[k]
-            if any(_mean_distance(v[verts(p)], v[verts(q)]) < lim for q in kept):
+        for p in sorted(paths, key=length.__getitem__):  # shortest first (stable: ties by path)
+            if any(_closer_than(pts[p], pts[q], lim) for q in kept):
                 drop[p] = True
             else:
                 kept.append(p)
@@ -516,10 +642,57 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     return _compact(v, pwl.edges[~drop[label]])
 
 
+def _closer_than(a: np.ndarray, b: np.ndarray, lim: float) -> bool:
+    """``_mean_distance(a, b) < lim``, without the |a| x |b| distances where a lower bound
+    already reaches ``lim``.
+
+    Each point's nearest point of the other set is at least as far as that set's bounding
+    box, so half the mean distance from the larger set to the smaller set's box bounds the
+    symmetric mean from below. Both are sums of a few hundred rounded terms at most (relative
+    error far below 1e-12), so a bound above ``lim`` by the 1e-9 margin decides exactly what
+    the full computation would; far-apart long paths are the common case it saves.
+    """
+    if len(a) * len(b) > 256:
+        if len(a) < len(b):
+            a, b = b, a
+        gap = np.maximum(np.maximum(b.min(axis=0) - a, a - b.max(axis=0)), 0.0)
+        bound = 0.5 * float(np.add.reduce(np.sqrt(np.add.reduce(gap * gap, axis=1)))) / len(a)
+        if bound >= lim * (1.0 + 1e-9):
+            return False
+    return _mean_distance(a, b) < lim
+
+
 def _mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Symmetric mean nearest-vertex distance between two small point sets."""
-    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    return 0.5 * float(d.min(axis=1).mean() + d.min(axis=0).mean())
+    # Squared distances summed as np.linalg.norm does; the square root only of the minima
+    # (monotone, so the same values), not of the whole matrix.
+    d = a[:, None, :] - b[None, :, :]
+    sq = np.add.reduce(d * d, axis=2)
+    # np.add.reduce(x) / len(x) is what ndarray.mean computes, without its Python wrapper.
+    ra, rb = np.sqrt(sq.min(axis=1)), np.sqrt(sq.min(axis=0))
+    return 0.5 * float(np.add.reduce(ra) / len(ra) + np.add.reduce(rb) / len(rb))
+
+
+def _components(k: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Connected components of nodes 0..k-1 joined by edges (a, b): each node's label is the
+    smallest node of its component.
+
+    Vectorised label propagation (with pointer jumping) instead of scipy's csgraph, whose
+    set-up costs far more than these few small clusters. After t passes a node's label is
+    at most the smallest node within t edges, and labels only ever name nodes of their own
+    component, so k passes reach the fixed point (in practice two or three).
+    """
+    lab = np.arange(k)
+    for _ in range(k + 1):
+        low = np.minimum(lab[a], lab[b])
+        new = lab.copy()
+        np.minimum.at(new, a, low)
+        np.minimum.at(new, b, low)
+        new = new[new]  # pointer jumping: a label's own label is no larger and in the same component
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return lab
 
 
 def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
@@ -530,8 +703,11 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     walk counts instead: (A^2)_uw > 0, or (A^3)_uw above the deg(u) + deg(w) - 1
     back-and-forth walks.
     """
-    ptr, nbr = _adjacency(n, e)
-    deg = np.diff(ptr)
+    # Neighbour lists (their order does not matter here: only which pairs exist).
+    flat = e.ravel()
+    deg = np.bincount(flat, minlength=n)
+    ptr = np.cumsum(deg) - deg
+    nbr = flat[np.argsort(flat, kind="stable") ^ 1]
     u, w = e[:, 0], e[:, 1]
     pairs = deg[u] * deg[w]
     total = int(pairs.sum())
@@ -544,13 +720,14 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     eid = np.repeat(np.arange(len(e)), pairs)
     k = np.arange(total) - np.repeat(np.cumsum(pairs) - pairs, pairs)
     cw = deg[w][eid]
-    x = nbr[ptr[u][eid] + k // cw]
-    y = nbr[ptr[w][eid] + k % cw]
+    kx, ky = np.divmod(k, cw)
+    x = nbr[ptr[u][eid] + kx]
+    y = nbr[ptr[w][eid] + ky]
     valid = (x != w[eid]) & (y != u[eid])
     tri = valid & (x == y)
     keys = np.sort(np.minimum(u, w) * n + np.maximum(u, w))
     q = np.minimum(x, y) * n + np.maximum(x, y)
-    pos = np.clip(np.searchsorted(keys, q), 0, max(len(keys) - 1, 0))
+    pos = np.minimum(np.searchsorted(keys, q), max(len(keys) - 1, 0))  # searchsorted is >= 0
     sq = valid & (x != y) & (keys[pos] == q)
     return np.bincount(eid[tri | sq], minlength=len(e)) > 0
 
@@ -568,35 +745,35 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     # A short cycle is a component of its own (all degree 2: a loop smaller than a cube,
     # left alone) or passes through a junction and lies within two edges of it: count walks
     # on that neighbourhood only (a few percent of a grid's graph).
-    deg_all = pwl.degrees()
-    ptr, nbr = _adjacency(n, e_all)
-    near = deg_all >= 3
+    near = _degrees(pwl) >= 3
     if not near.any():
         return pwl
-    for _ in range(2):  # two hops
-        hit = np.zeros(n, dtype=bool)
-        src = np.flatnonzero(near)
-        cnt = ptr[src + 1] - ptr[src]
-        hit[nbr[np.repeat(ptr[src], cnt) + (np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt))]] = True
-        near |= hit
-    e = e_all[near[e_all[:, 0]] & near[e_all[:, 1]]]
+    a, b = e_all[:, 0], e_all[:, 1]
+    for _ in range(2):  # two hops: the far end of every edge with a near end
+        hit = near.copy()
+        hit[b[near[a]]] = True
+        hit[a[near[b]]] = True
+        near = hit
+    e = e_all[near[a] & near[b]]
     if len(e) < 3:
         return pwl
     on = _on_short_cycle(n, e)
     if not on.any():
         return pwl
-    u, w = e[:, 0], e[:, 1]
-    sub = coo_matrix((np.ones(on.sum()), (u[on], w[on])), shape=(n, n))
-    _, label = connected_components(sub, directed=False)
-    member = np.zeros(n, dtype=bool)
-    member[e[on].ravel()] = True
-    lab = np.where(member, label, -1)
+    # Clusters: the components of the short-cycle edges, each as its sorted vertex ids (they
+    # are disjoint, so the order they are taken in does not matter).
+    cu, cw = e[on, 0], e[on, 1]
+    nodes = _unique(np.concatenate([cu, cw]))
+    lab = _components(len(nodes), np.searchsorted(nodes, cu), np.searchsorted(nodes, cw))
+    order = np.argsort(lab, kind="stable")
+    members, lab = nodes[order], lab[order]
+    cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
+    clusters = [members[i:j] for i, j in zip(cut, cut[1:])]
     v = pwl.vertices.copy()
     rep = np.arange(n)
     lim = cycle_radius * cube_size(resolution)
     changed = False
-    for c in np.unique(lab[member]).tolist():
-        idx = np.flatnonzero(lab == c)
+    for idx in clusters:
         centre = v[idx].mean(axis=0)
         if np.max(np.linalg.norm(v[idx] - centre, axis=1)) > lim:
             continue
@@ -625,22 +802,22 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         raise ValueError(f"unknown refine option(s): {sorted(unknown)}; known: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
     r = int(resolution)
-    g = clean(pwl, r, o["merge_tol"])
+    g = _track(clean(pwl, r, o["merge_tol"]))
     # Rounds of repairs until a round changes nothing. They terminate: each step is a finite
     # pass, and the loop is capped at max_rounds anyway. Steps return their input object
     # unchanged when they have nothing to do, which is how changes are detected.
     for _ in range(int(o["max_rounds"])):
         start = g
-        g = collapse_small_cycles(g, r, o["cycle_radius"])
-        g = trim_hooks(g, r, o["hook_angle"])
-        g = reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
-        g = bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"])
-        g = remove_spurs(g, r, o["n_p"], brep=False, isolated=False)
+        g = _track(collapse_small_cycles(g, r, o["cycle_radius"]))
+        g = _track(trim_hooks(g, r, o["hook_angle"]))
+        g = _track(reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
+        g = _track(bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
         if o["brep"]:
-            g = close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"])
-        g = remove_spurs(g, r, o["n_p"], brep=False)
-        g = merge_multipaths(g, r, o["delta_p"])
+            g = _track(close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"]))
+        g = _track(remove_spurs(g, r, o["n_p"], brep=False))
+        g = _track(merge_multipaths(g, r, o["delta_p"]))
         if g is start:
             break
     if o["brep"]:
@@ -648,5 +825,5 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         # leave a new free end there, and peeling again would eat the real curve behind it.
         h = remove_spurs(g, r, o["n_p"], brep=True)
         if h is not g:
-            g = merge_multipaths(h, r, o["delta_p"])
-    return g
+            g = merge_multipaths(_track(h), r, o["delta_p"])
+    return _untrack(g)
