@@ -36,6 +36,8 @@ class ChainFits:
         self._single_line, self._single_arc = single_line, single_arc
         self._line: Dict[Tuple[int, int], bool] = {}
         self._arc: Dict[Tuple[int, int], Optional[tuple]] = {}
+        #: other per-chain results, keyed by what they depend on (e.g. a circle's centre)
+        self.memo: Dict[tuple, object] = {}
 
     def line(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit the segment pts[a] -> pts[b]?"""

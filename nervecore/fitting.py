@@ -682,47 +682,54 @@ def _move_tangent_cuts(fits: ChainFits, cuts: List[int], kinds: List[str]) -> No
     cut at the vertex nearest that foot (staying inside both pieces).
     """
     # Two passes: a cut blocked in the first (a piece would stop fitting) can move once its
-    # neighbours have; the second pass runs only if the first moved something.
-    for _ in range(2):
-        moved = [_move_cut(fits, cuts, kinds, i) for i in range(1, len(cuts) - 1)]
-        if not any(moved):
-            break
+    # neighbours have, and a moved neighbour changes the pieces a cut's tangent point comes
+    # from; the second pass runs only if the first moved something (circle centres of
+    # unchanged arc pieces are reused from the chain's memo).
+    status = [_move_cut(fits, cuts, kinds, i) for i in range(1, len(cuts) - 1)]
+    if "moved" in status:
+        for i in range(1, len(cuts) - 1):
+            _move_cut(fits, cuts, kinds, i)
 
 
-def _move_cut(fits: ChainFits, cuts: List[int], kinds: List[str], i: int) -> bool:
-    """One step of :func:`_move_tangent_cuts` for cut i; True if the cut moved."""
+def _move_cut(fits: ChainFits, cuts: List[int], kinds: List[str], i: int) -> str:
+    """One step of :func:`_move_tangent_cuts` for cut i: "moved", "blocked" (the tangent
+    point is elsewhere but a piece would stop fitting there) or "stays"."""
     pts = fits.pts
     ka, kb = kinds[i - 1], kinds[i]
     if {ka, kb} != {"line", "arc"}:
-        return False
+        return "stays"
     a, c, b = cuts[i - 1], cuts[i], cuts[i + 1]
     line_rng, arc_rng = ((a, c), (c, b)) if ka == "line" else ((c, b), (a, c))
-    lp = pts[line_rng[0] : line_rng[1] + 1]
-    ap = pts[arc_rng[0] : arc_rng[1] + 1]
-    if len(lp) < 4 or len(ap) < 5:
-        return False
-    half = len(lp) // 2
-    core = lp[:half + 1] if ka == "line" else lp[half:]  # the end away from the joint
-    q = len(ap) // 5
-    centre = _centre_2d_fit(ap[q : len(ap) - q])
-    if centre is None or len(core) < 2:
-        return False
-    p0 = core[0]
-    d = core[-1] - core[0]  # the line's direction: its core's chord
-    dn = float(np.sqrt(d @ d))
-    if not dn > 0:
-        return False
-    d = d / dn
-    foot = p0 + ((centre - p0) @ d) * d
+    n_line, n_arc = line_rng[1] - line_rng[0] + 1, arc_rng[1] - arc_rng[0] + 1
+    if n_line < 4 or n_arc < 5:
+        return "stays"
+    half = n_line // 2
+    # the line's core: the half of its piece away from the joint; its chord is the direction
+    c0, c1 = (line_rng[0], line_rng[0] + half) if ka == "line" else (line_rng[0] + half, line_rng[1])
+    q = n_arc // 5
+    key = ("centre", arc_rng[0] + q, arc_rng[1] - q)  # the circle of the arc's middle
+    if key not in fits.memo:
+        fits.memo[key] = _centre_2d_fit(pts[key[1] : key[2] + 1])
+    centre = fits.memo[key]
+    if centre is None or c1 - c0 < 1:
+        return "stays"
+    p0 = pts[c0]
+    d = pts[c1] - p0
+    dn2 = float(d.dot(d))
+    if not dn2 > 0:
+        return "stays"
+    foot = p0 + (float((centre - p0).dot(d)) / dn2) * d
     lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
     if hi < lo:
-        return False
-    cand = np.arange(lo, hi + 1)
-    k = int(cand[np.argmin(np.linalg.norm(pts[cand] - foot, axis=1))])
-    if k != c and fits.ok(ka, a, k) and fits.ok(kb, k, b):
+        return "stays"
+    off = pts[lo : hi + 1] - foot
+    k = lo + int(np.argmin(np.einsum("ij,ij->i", off, off)))
+    if k == c:
+        return "stays"
+    if fits.ok(ka, a, k) and fits.ok(kb, k, b):
         cuts[i] = k  # only where both pieces still fit: noise can put the foot off
-        return True
-    return False
+        return "moved"
+    return "blocked"
 
 
 def _pieces_from_cuts(fits: ChainFits, cuts: List[int], o: dict) -> List[Piece]:
