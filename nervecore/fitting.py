@@ -408,7 +408,8 @@ def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve
         # Interior knots uniform in vertex order (parameter quantiles): the paper's uniform
         # knots when vertices are evenly spaced, and never a knot span without vertices
         # (which makes a least-squares spline swing wildly across a bridged gap).
-        inner = np.quantile(u, np.linspace(0, 1, n_int + 2)[1:-1]) if n_int else np.zeros(0)
+        # (np.quantile's linear rule on the sorted u, without its costly generic machinery)
+        inner = np.interp(np.linspace(0, 1, n_int + 2)[1:-1] * (len(u) - 1), np.arange(len(u)), u) if n_int else np.zeros(0)
         t = np.concatenate([np.zeros(k + 1), inner, np.ones(k + 1)])
         try:
             spl = make_lsq_spline(u, pts, t, k, w=w)
