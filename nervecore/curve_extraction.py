@@ -11,12 +11,14 @@ output curve is one primitive. Curves ending at the same vertex share it exactly
 
 from __future__ import annotations
 
+import math
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _arc_fit, _cross, _dot3, _end_tangents, _prim, path_pieces, piece_curve
+from .fitting import (FIT_DEFAULTS, Piece, _arc_fit, _cross_floats, _dot3, _end_tangents, _prim, path_pieces,
+                      piece_curve)
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
@@ -95,26 +97,33 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
 
 
 def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
-    """The point of a line or arc fit nearest to p (None for other kinds)."""
+    """The point of a line or arc fit nearest to p (None for other kinds). Python floats:
+    a part has hundreds of these 3-vector problems."""
     kind, q, _ = fit
+    px, py, pz = np.asarray(p, dtype=np.float64).tolist()
     if kind == "line":
-        a, b = np.asarray(q["start"], dtype=np.float64), np.asarray(q["end"], dtype=np.float64)
-        d = b - a
-        den = float(d @ d)
-        t = 0.0 if den == 0 else min(1.0, max(0.0, float((p - a) @ d) / den))
-        return a + t * d
+        ax, ay, az = np.asarray(q["start"], dtype=np.float64).tolist()
+        bx, by, bz = np.asarray(q["end"], dtype=np.float64).tolist()
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        den = dx * dx + dy * dy + dz * dz
+        t = 0.0 if den == 0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / den))
+        return np.array([ax + t * dx, ay + t * dy, az + t * dz])
     if kind == "arc":
-        c, n, x, r = q["center"], q["normal"], q["x_axis"], q["radius"]
-        y = _cross(n, x)
-        w = p - c
+        c = np.asarray(q["center"], dtype=np.float64).tolist()
+        n = np.asarray(q["normal"], dtype=np.float64).tolist()
+        x = np.asarray(q["x_axis"], dtype=np.float64).tolist()
+        r = float(q["radius"])
+        y = _cross_floats(n, x)
+        w = (px - c[0], py - c[1], pz - c[2])
         t1 = float(q["angles"][1])
         sgn, span = (1.0 if t1 >= 0 else -1.0), abs(t1)
-        phi = (sgn * float(np.arctan2(w @ y, w @ x))) % (2 * np.pi)  # along the arc's direction
+        phi = (sgn * math.atan2(_dot3(w, y), _dot3(w, x))) % (2 * math.pi)  # along the arc's direction
         if phi <= span:
             th = sgn * phi
         else:  # beyond the arc: its nearer end
-            th = t1 if phi - span < 2 * np.pi - phi else 0.0
-        return c + r * (np.cos(th) * x + np.sin(th) * y)
+            th = t1 if phi - span < 2 * math.pi - phi else 0.0
+        ct, st = r * math.cos(th), r * math.sin(th)
+        return np.array([c[i] + ct * x[i] + st * y[i] for i in range(3)])
     return None
 
 
