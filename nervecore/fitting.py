@@ -282,8 +282,11 @@ def _pca_frame(Q: np.ndarray) -> np.ndarray:
 def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
     """Algebraic (Kasa) circle x^2 + y^2 + D x + E y + F = 0 through 2D points: its centre
     (cx, cy) and squared radius, or None when the normal equations are singular. The 3x3
-    system is solved by Cramer's rule in Python floats (``np.linalg.solve`` costs more than
-    the rest of the fit on a few dozen points)."""
+    system (of the centred points) is solved by Cramer's rule in Python floats
+    (``np.linalg.solve`` costs more than the rest of the fit on a few dozen points)."""
+    # centred coordinates keep the normal equations well conditioned (sx = sy = 0)
+    xm, ym = float(_SUM(x)) / len(x), float(_SUM(y)) / len(y)
+    x, y = x - xm, y - ym
     z = x * x + y * y
     XY = np.stack([x, y])
     (sxx, sxy), (_, syy) = (XY @ XY.T).tolist()
@@ -300,7 +303,7 @@ def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
     E = (sxx * (b1 * n - sy * b2) - b0 * m01 + sx * (sxy * b2 - b1 * sx)) / det
     F = (sxx * (syy * b2 - b1 * sy) - sxy * (sxy * b2 - b1 * sx) + b0 * m02) / det
     cx, cy = -0.5 * D, -0.5 * E
-    return cx, cy, cx * cx + cy * cy - F
+    return cx + xm, cy + ym, cx * cx + cy * cy - F
 
 
 def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:

@@ -1,0 +1,267 @@
+"""The fast kernels of the post-processing hot path against plain reference formulations:
+the residual-free line test, the closed-form PCA frame, the Cramer-rule Kasa fit, the loop
+circle fit, the memoised chain tests and their end search, the trusted curve constructor,
+the path walk's order, the corner turns and the B-spline knots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nervecore import PWL
+from nervecore.curves import Curve
+from nervecore.fitting import (
+    FIT_DEFAULTS,
+    _arc_fit,
+    _chain_fits,
+    _circle_fit,
+    _kasa,
+    _line_fit,
+    _line_ok,
+    _ok,
+    _pca_frame,
+    _turns,
+    fit_bspline,
+    path_pieces,
+    piece_curve,
+)
+
+from .test_refine import L, R, random_graphs
+
+TOL, MX = FIT_DEFAULTS["fit_tol"] * L, FIT_DEFAULTS["fit_max"] * L
+
+
+@st.composite
+def chains(draw, min_n: int = 2, max_n: int = 80) -> np.ndarray:
+    """Noisy polyline chains: straight runs, arcs and random walks, some with repeated vertices."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**31)))
+    n = draw(st.integers(min_n, max_n))
+    kind = draw(st.sampled_from(["line", "arc", "walk", "repeat"]))
+    t = np.arange(n) * L
+    if kind == "line":
+        p = np.outer(t, rng.normal(size=3) / np.sqrt(3))
+    elif kind == "arc":
+        r = draw(st.floats(2 * L, 40 * L))
+        a = t / r
+        p = np.stack([r * np.cos(a), r * np.sin(a), np.zeros(n)], axis=1)
+    elif kind == "walk":
+        p = np.cumsum(rng.normal(0, L, (n, 3)), axis=0)
+    else:
+        p = np.repeat(rng.normal(0, 0.3, (max(1, n // 3), 3)), 3, axis=0)[:n]
+    return p + rng.normal(0, draw(st.sampled_from([0.0, 0.05, 0.15, 0.5])) * L, p.shape)
+
+
+# ---------------------------------------------------------------------- line test
+@given(chains())
+def test_line_ok_is_the_line_fit_tolerance_check(p):
+    assert _line_ok(p, TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+
+
+# ---------------------------------------------------------------------- PCA frame, Kasa
+@given(st.integers(0, 2**31), st.integers(3, 60), st.sampled_from(["plane", "line", "point", "blob"]))
+def test_pca_frame_is_orthonormal_with_the_normal_of_least_spread(seed, n, kind):
+    rng = np.random.default_rng(seed)
+    if kind == "plane":
+        q = rng.normal(size=(n, 3)) * [1.0, 0.5, 1e-3]
+    elif kind == "line":
+        q = np.outer(rng.normal(size=n), rng.normal(size=3))
+    elif kind == "point":
+        q = np.zeros((n, 3))
+    else:
+        q = rng.normal(size=(n, 3))
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    Q = q @ rot.T
+    Q -= Q.mean(axis=0)
+    F = _pca_frame(Q)
+    assert np.all(np.isfinite(F))
+    np.testing.assert_allclose(F.T @ F, np.eye(3), atol=1e-9)
+    w, vec = np.linalg.eigh(Q.T @ Q)
+    if kind == "plane":  # a clear least direction: it is the normal
+        assert abs(float(F[:, 2] @ vec[:, 0])) == pytest.approx(1.0, abs=1e-9)
+
+
+@given(st.floats(-5, 5), st.floats(-5, 5), st.floats(0.01, 10), st.integers(3, 50), st.floats(0.2, 6.2))
+def test_kasa_recovers_an_exact_circle(cx, cy, r, n, span):
+    t = np.linspace(0, span, n)
+    got = _kasa(cx + r * np.cos(t), cy + r * np.sin(t))
+    assert got is not None
+    assert got[0] == pytest.approx(cx, abs=1e-6 * (r + 1)) and got[1] == pytest.approx(cy, abs=1e-6 * (r + 1))
+    assert np.sqrt(got[2]) == pytest.approx(r, rel=1e-6)
+
+
+def test_kasa_of_degenerate_points_is_none_or_finite():
+    assert _kasa(np.zeros(5), np.zeros(5)) is None  # all one point: singular
+    got = _kasa(np.linspace(0, 1, 5), np.zeros(5))  # collinear: singular or a huge circle
+    assert got is None or all(np.isfinite(got[:2])) or not np.isfinite(got[2])
+
+
+def _reference_circle_fit(pts):
+    """The loop circle of fitting._circle_fit with numpy's eigh and solve (the former code)."""
+    q = pts[:-1]
+    c0 = q.mean(axis=0)
+    Q = q - c0
+    _, vec = np.linalg.eigh(Q.T @ Q)
+    e1, e2 = vec[:, 2], vec[:, 1]
+    x, y = Q @ e1, Q @ e2
+    A = np.stack([x, y, np.ones_like(x)], axis=1)
+    sol = np.linalg.solve(A.T @ A, -A.T @ (x * x + y * y))
+    cx, cy = -0.5 * sol[0], -0.5 * sol[1]
+    return c0 + cx * e1 + cy * e2, np.sqrt(cx * cx + cy * cy - sol[2])
+
+
+@given(st.integers(0, 2**31), st.integers(6, 120), st.floats(0.02, 0.8), st.sampled_from([0.0, 0.1, 0.3]))
+def test_circle_fit_matches_the_eigh_and_solve_formulation(seed, n, r, noise):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
+         + rng.normal(0, noise * L, (n, 3)))
+    p = np.concatenate([p, p[:1]])
+    f = _circle_fit(p)
+    assert f is not None and f[0] == "circle"
+    centre, radius = _reference_circle_fit(p)
+    np.testing.assert_allclose(f[1]["center"], centre, atol=1e-9)
+    assert f[1]["radius"] == pytest.approx(radius, rel=1e-9)
+
+
+# ---------------------------------------------------------------------- chain memo + search
+@given(chains(min_n=3), st.data())
+@settings(max_examples=40)
+def test_chain_fits_answer_as_the_single_tests(p, data):
+    o = dict(FIT_DEFAULTS)
+    fits = _chain_fits(p, o, L)
+    for _ in range(10):
+        a = data.draw(st.integers(0, len(p) - 2))
+        b = data.draw(st.integers(a + 1, len(p) - 1))
+        assert fits.line(a, b) == _line_ok(p[a : b + 1], TOL, MX)
+        assert fits.arc(a, b) == (_arc_fit(p[a : b + 1], TOL, MX) is not None)
+        assert fits.line(a, b) == fits.line(a, b)  # memoised: same answer again
+
+
+@given(chains(min_n=4), st.sampled_from(["line", "arc"]), st.data())
+@settings(max_examples=60)
+def test_longest_ends_where_the_next_vertex_fails(p, kind, data):
+    fits = _chain_fits(p, dict(FIT_DEFAULTS), L)
+    n = len(p)
+    s = data.draw(st.integers(0, n - 3))
+    lo = min(s + (1 if kind == "line" else 2), n - 1)
+    if not (lo == n - 1 or fits.ok(kind, s, lo)):
+        return  # the search assumes s..lo passes
+    e = fits.longest(kind, s, lo, data.draw(st.integers(1, 8)))
+    assert lo <= e <= n - 1
+    assert e == lo or fits.ok(kind, s, e)
+    assert e == n - 1 or not fits.ok(kind, s, e + 1)
+
+
+# ---------------------------------------------------------------------- trusted curves
+@given(chains(min_n=3), st.booleans())
+@settings(max_examples=40)
+def test_fitted_curves_equal_their_checked_construction(p, closed):
+    if closed:
+        p = np.concatenate([p, p[:1]])
+    for piece in path_pieces(p, closed, R):
+        c = piece_curve(piece)
+        checked = Curve(c.kind, c.params, c.closed)
+        assert checked.closed == c.closed
+        for k, v in checked.params.items():
+            np.testing.assert_allclose(np.asarray(c.params[k], float), np.asarray(v, float), atol=1e-12)
+
+
+# ---------------------------------------------------------------------- path walk order
+def _reference_paths(g: PWL):
+    """The path decomposition as first written: per-vertex incidence pointers, numpy flags."""
+    n, m = g.num_vertices, g.num_edges
+    if m == 0:
+        return []
+    deg = g.degrees()
+    ends = g.edges.ravel()
+    order = np.argsort(ends, kind="stable")
+    inc = (order // 2).tolist()
+    starts = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=n))]).tolist()
+    used = np.zeros(m, dtype=bool)
+    edges, dl, ptr = g.edges.tolist(), deg.tolist(), list(starts[:-1])
+
+    def next_edge(v):
+        while ptr[v] < starts[v + 1]:
+            e = inc[ptr[v]]
+            ptr[v] += 1
+            if not used[e]:
+                return e
+        return -1
+
+    def walk(v0, e):
+        path, v = [v0], v0
+        while e >= 0:
+            used[e] = True
+            a, b = edges[e]
+            v = b if a == v else a
+            path.append(v)
+            if dl[v] != 2 or v == v0:
+                break
+            e = next_edge(v)
+        return path
+
+    out = []
+    for v in range(n):
+        if dl[v] != 2:
+            e = next_edge(v)
+            while e >= 0:
+                out.append(walk(v, e))
+                e = next_edge(v)
+    for v in range(n):
+        e = next_edge(v)
+        while e >= 0:
+            out.append(walk(v, e))
+            e = next_edge(v)
+    return out
+
+
+@given(random_graphs())
+def test_paths_come_in_the_reference_order(g):
+    assert [p.tolist() for p in g.paths()] == _reference_paths(g)
+
+
+# ---------------------------------------------------------------------- corner turns, knots
+def _reference_turns(pts, closed, window):
+    n = len(pts)
+    if closed:
+        q = pts[:-1]
+        m = len(q)
+        ext = np.concatenate([q, q, q])
+        idx = np.arange(m, 2 * m)
+    else:
+        ext, idx = pts, np.arange(1, n - 1)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ext, axis=0), axis=1))])
+    back = np.clip(np.searchsorted(s, s[idx] - window, side="right") - 1, 0, len(ext) - 1)
+    fwd = np.clip(np.searchsorted(s, s[idx] + window, side="left"), 0, len(ext) - 1)
+    d1, d2 = ext[idx] - ext[back], ext[fwd] - ext[idx]
+    n1, n2 = np.linalg.norm(d1, axis=1), np.linalg.norm(d2, axis=1)
+    good = (n1 > 0) & (n2 > 0)
+    cosang = np.ones(len(idx))
+    cosang[good] = np.einsum("ij,ij->i", d1[good], d2[good]) / (n1[good] * n2[good])
+    return np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+
+
+@given(chains(min_n=4), st.booleans())
+def test_turns_match_the_reference(p, closed):
+    if closed:
+        p = np.concatenate([p, p[:1]])
+    # degrees; arccos near 1 turns a rounding difference of 1e-16 in the cosine into ~1e-6
+    np.testing.assert_allclose(_turns(p, closed, 2 * L)[0], _reference_turns(p, closed, 2 * L), atol=1e-4)
+
+
+@given(chains(min_n=5, max_n=120))
+@settings(max_examples=30)
+def test_bspline_knots_are_the_parameter_quantiles(p):
+    c = fit_bspline(p, degree=2)
+    if c.kind != "bspline":
+        return
+    k, t = c.params["degree"], c.params["knots"]
+    inner = t[k + 1 : len(t) - k - 1]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    keep = np.concatenate([[True], np.diff(s) > 0])
+    u = s[keep] / s[-1]
+    q = np.linspace(0, 1, len(inner) + 2)[1:-1]
+    np.testing.assert_allclose(inner, np.quantile(u, q), atol=1e-12)
