@@ -803,21 +803,33 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     o = {**DEFAULTS, **options}
     r = int(resolution)
     g = _track(clean(pwl, r, o["merge_tol"]))
+    steps = [
+        lambda g: collapse_small_cycles(g, r, o["cycle_radius"]),
+        lambda g: trim_hooks(g, r, o["hook_angle"]),
+        lambda g: reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"]),
+        lambda g: remove_spurs(g, r, o["n_p"], brep=False, isolated=False),
+        lambda g: bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"]),
+        lambda g: remove_spurs(g, r, o["n_p"], brep=False, isolated=False),
+    ]
+    if o["brep"]:
+        steps.append(lambda g: close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"]))
+    steps += [lambda g: remove_spurs(g, r, o["n_p"], brep=False), lambda g: merge_multipaths(g, r, o["delta_p"])]
     # Rounds of repairs until a round changes nothing. They terminate: each step is a finite
     # pass, and the loop is capped at max_rounds anyway. Steps return their input object
-    # unchanged when they have nothing to do, which is how changes are detected.
+    # unchanged when they have nothing to do, which is how changes are detected. A step is
+    # a deterministic function of its input graph: given the very graph it had last round
+    # (the steps after a round's last change, in the round that confirms the fixed point),
+    # its last result is reused instead of recomputed.
+    last: List[Tuple[PWL, PWL]] = [None] * len(steps)  # type: ignore[list-item]
     for _ in range(int(o["max_rounds"])):
         start = g
-        g = _track(collapse_small_cycles(g, r, o["cycle_radius"]))
-        g = _track(trim_hooks(g, r, o["hook_angle"]))
-        g = _track(reconnect(g, r, o["delta_r"], o["consistency"], o["tangent_steps"]))
-        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
-        g = _track(bridge(g, r, o["delta_r"], o["bridge_tol"], o["tangent_steps"]))
-        g = _track(remove_spurs(g, r, o["n_p"], brep=False, isolated=False))
-        if o["brep"]:
-            g = _track(close_ends(g, r, o["delta_r"], o["tangent_steps"], o["consistency"], o["bridge_tol"]))
-        g = _track(remove_spurs(g, r, o["n_p"], brep=False))
-        g = _track(merge_multipaths(g, r, o["delta_p"]))
+        for i, step in enumerate(steps):
+            if last[i] is not None and last[i][0] is g:
+                g = last[i][1]
+                continue
+            out = _track(step(g))
+            last[i] = (g, out)
+            g = out
         if g is start:
             break
     if o["brep"]:
