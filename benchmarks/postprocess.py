@@ -133,7 +133,7 @@ def run(shapes, r: int, seeds: List[int], repeats: int):
     for setting in ("clean", "corrupted"):
         for method in ("baseline", "refined"):
             rows[(setting, method)] = {"pwl_cd": [], "pwl_hd": [], "cd": [], "hd": [], "p": [], "r": [], "f1": [],
-                                       "ms": [], "cpu": [], "fail": 0}
+                                       "ms": [], "cpu": [], "cpu_refine": [], "fail": 0}
     for si, (name, points, curves) in enumerate(shapes):
         norm = nervecore.normalization_for(points)
         gt_grid = nervecore.encode([norm.to_grid(c) for c in curves], resolution=r)
@@ -143,19 +143,22 @@ def run(shapes, r: int, seeds: List[int], repeats: int):
         for setting, grid in grids:
             raw = to_pwl(grid)
             for method in ("baseline", "refined"):
-                if method == "baseline":
-                    fn = lambda: (raw, baseline(raw, r))  # noqa: E731
-                else:
-                    fn = lambda: (lambda g: (g, extract_curves(g, r)))(refine(raw, r))  # noqa: E731
-                times, cpu = [], []
+                # (graph step, curve step): the plain search has no graph step
+                first = (lambda: raw) if method == "baseline" else (lambda: refine(raw, r))  # noqa: E731
+                second = (lambda g: baseline(g, r)) if method == "baseline" else (lambda g: extract_curves(g, r))  # noqa: E731
+                times, cpu, cpu1 = [], [], []
                 for _ in range(repeats):
                     t0, c0 = time.perf_counter(), time.process_time()
-                    g, cs = fn()
+                    g = first()
+                    c1 = time.process_time()
+                    cs = second(g)
                     times.append(time.perf_counter() - t0)
                     cpu.append(time.process_time() - c0)
+                    cpu1.append(c1 - c0)
                 row = rows[(setting, method)]
                 row["ms"].append(1e3 * float(np.median(times)))
                 row["cpu"].append(1e3 * float(np.median(cpu)))
+                row["cpu_refine"].append(1e3 * float(np.median(cpu1)))
                 g_in = PWL(norm.to_input(g.vertices), g.edges)
                 cs_in = [c.transformed(norm.to_input, 1.0 / norm.scale) for c in cs]
                 if g_in.num_edges == 0 or not cs_in:
@@ -190,21 +193,23 @@ def main(argv=None) -> int:
     rows = run(shapes, args.resolution, list(range(args.seeds)), args.repeats)
     print(f"{len(shapes)} shapes from {args.data}, resolution {args.resolution}, {args.seeds} corruption seed(s)")
     print("means over shapes; time = median over shapes of the median of --repeats calls (refine + extract,")
-    print("or the plain path search for the baseline), wall clock and CPU time in ms")
+    print("or the plain path search for the baseline): wall clock and CPU time in ms, and the CPU time of")
+    print("refine alone (each a median of its own, so refine + extract need not add up to the total)")
     hdr = (f"{'grid':>9} {'method':>9} {'PWL CD':>9} {'PWL HD':>7} {'par CD':>9} {'par HD':>7} {'P':>5} {'R':>5} "
-           f"{'F1':>5} {'ms':>6} {'cpu ms':>6} {'fails':>5}")
+           f"{'F1':>5} {'ms':>6} {'cpu ms':>6} {'refine':>6} {'fails':>5}")
     print(hdr)
     for (setting, method), row in rows.items():
         m = lambda k: float(np.mean(row[k])) if row[k] else float("nan")  # noqa: E731
         print(f"{setting:>9} {method:>9} {m('pwl_cd'):9.6f} {m('pwl_hd'):7.4f} {m('cd'):9.6f} {m('hd'):7.4f} "
               f"{m('p'):5.3f} {m('r'):5.3f} {m('f1'):5.3f} {float(np.median(row['ms'])):6.2f} "
-              f"{float(np.median(row['cpu'])):6.2f} {row['fail']:5d}")
+              f"{float(np.median(row['cpu'])):6.2f} {float(np.median(row['cpu_refine'])):6.2f} {row['fail']:5d}")
     if args.per_shape:
         for (setting, method), row in rows.items():
             print(f"{setting:>9} {method:>9} F1 ", " ".join(f"{v:.2f}" for v in row["f1"]))
             print(f"{setting:>9} {method:>9} CD ", " ".join(f"{v:.5f}" for v in row["cd"]))
             print(f"{setting:>9} {method:>9} HD ", " ".join(f"{v:.4f}" for v in row["hd"]))
             print(f"{setting:>9} {method:>9} PWL HD ", " ".join(f"{v:.4f}" for v in row["pwl_hd"]))
+            print(f"{setting:>9} {method:>9} cpu ms ", " ".join(f"{v:.2f}" for v in row["cpu"]))
     return 0
 
 
