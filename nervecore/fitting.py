@@ -118,10 +118,18 @@ def _line_fit(pts: np.ndarray) -> _Fit:
 _MAX, _SUM = np.maximum.reduce, np.add.reduce  # the ufunc reductions, without ndarray's wrappers
 
 
+# Below this many vertices the line test runs on Python floats: NumPy's fixed cost per call
+# (~1 us, ten calls) outweighs the per-vertex loop (measured crossover ~35 vertices; most
+# tests in the segmentation are on 4-16 vertices).
+_SMALL_LINE = 24
+
+
 def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
     """The line test alone: every vertex within ``mx`` of the chord segment pts[0] -> pts[-1]
     and their RMS distance within ``tol`` (``_line_fit`` + ``_ok`` without the residuals;
     the segmentation runs it thousands of times per part)."""
+    if len(pts) <= _SMALL_LINE:
+        return _line_ok_floats(pts.tolist(), tol, mx)
     a = pts[0]
     d = pts[-1] - a
     P = pts - a
@@ -136,6 +144,27 @@ def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
     return bool(_MAX(r2) <= mx * mx and _SUM(r2) <= tol * tol * len(pts))
 
 
+def _line_ok_floats(p: List[List[float]], tol: float, mx: float) -> bool:
+    """:func:`_line_ok` on a short list of points, in Python floats (stops at the first
+    vertex farther than ``mx``)."""
+    ax, ay, az = p[0]
+    bx, by, bz = p[-1]
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    L2 = dx * dx + dy * dy + dz * dz
+    inv = 1.0 / L2 if L2 > 0 else 0.0
+    mx2, total = mx * mx, 0.0
+    for x, y, z in p:
+        px, py, pz = x - ax, y - ay, z - az
+        t = (px * dx + py * dy + pz * dz) * inv
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        rx, ry, rz = px - t * dx, py - t * dy, pz - t * dz
+        r2 = rx * rx + ry * ry + rz * rz
+        if r2 > mx2:
+            return False
+        total += r2
+    return total <= tol * tol * len(p)
+
+
 def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
     """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc.
     Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks).
@@ -146,6 +175,10 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     n = len(pts)
     if n < 3:
         return None
+    if n <= _SMALL_ARC:
+        got = _arc_fit_floats(pts, tol, mx)
+        if got is not _NO_CHORD:
+            return got
     a = pts[0]
     P = pts - a
     c0, c1, c2 = P[-1].tolist()
@@ -221,6 +254,84 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
         return None
     return "arc", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis,
                    "angles": [0.0, end]}, res
+
+
+# Below this many vertices the arc fit runs on Python floats (measured crossover ~22).
+_SMALL_ARC = 16
+_NO_CHORD = object()  # the range returns to its start: the loop case, left to the array code
+
+
+def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
+    """:func:`_arc_fit` of a short range in Python floats (the same formulas, vertex by
+    vertex; stops at the first vertex farther than ``mx``). Returns ``_NO_CHORD`` for a range
+    back to its start, which the array code handles."""
+    p = pts.tolist()
+    n = len(p)
+    ax, ay, az = p[0]
+    P = [(x - ax, y - ay, z - az) for x, y, z in p]
+    c0, c1, c2 = P[-1]
+    L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    size = max(max(abs(u), abs(v), abs(w)) for u, v, w in P)
+    if not size > 0:
+        return None
+    if not L > 1e-9 * size:
+        return _NO_CHORD
+    e1 = (c0 / L, c1 / L, c2 / L)
+    u2, u3 = _perp_basis_floats(e1)
+    X = []
+    g22 = g23 = g33 = 0.0
+    for u, v, w in P:
+        y2 = u * u2[0] + v * u2[1] + w * u2[2]
+        y3 = u * u3[0] + v * u3[1] + w * u3[2]
+        X.append((u * e1[0] + v * e1[1] + w * e1[2], y2, y3))
+        g22 += y2 * y2
+        g23 += y2 * y3
+        g33 += y3 * y3
+    phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
+    cp, sp = math.cos(phi), math.sin(phi)
+    syy = num = 0.0
+    YH = []
+    for x, y2, y3 in X:
+        y = cp * y2 + sp * y3
+        YH.append((x, y, cp * y3 - sp * y2))
+        syy += y * y
+        num += y * (x * x - L * x + y * y)
+    if not syy > 1e-18 * size * size * n:
+        return None
+    cx, cy = 0.5 * L, num / (2.0 * syy)
+    radius = math.hypot(cx, cy)
+    if not (math.isfinite(radius) and radius > 0):
+        return None
+    mx2, total = mx * mx, 0.0
+    r2s = []
+    th = lo = hi = 0.0
+    prev = None
+    for x, y, h in YH:
+        dx, dy = x - cx, y - cy
+        t = math.hypot(dx, dy) - radius
+        r2 = h * h + t * t
+        if r2 > mx2:
+            return None
+        total += r2
+        r2s.append(r2)
+        ang = math.atan2(dy, dx)
+        if prev is not None:
+            th += (ang - prev + math.pi) % (2.0 * math.pi) - math.pi
+            lo, hi = min(lo, th), max(hi, th)
+        prev = ang
+    if total > tol * tol * n:
+        return None
+    end = th
+    if not (0 < abs(end) < 2 * np.pi - 1e-6):
+        return None
+    smin, smax = (lo, hi) if end > 0 else (-hi, -lo)
+    if smin < -0.25 * abs(end) or smax > 1.25 * abs(end):
+        return None
+    m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
+    center = np.array([ax + cx * e1[0] + cy * m[0], ay + cx * e1[1] + cy * m[1], az + cx * e1[2] + cy * m[2]])
+    x_axis = (pts[0] - center) / radius
+    return "arc", {"center": center, "normal": np.array(_cross_floats(e1, m)), "radius": radius,
+                   "x_axis": x_axis, "angles": [0.0, end]}, np.sqrt(np.array(r2s))
 
 
 def _cross_floats(a, b) -> Tuple[float, float, float]:

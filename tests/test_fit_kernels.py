@@ -20,6 +20,7 @@ from nervecore.fitting import (
     _kasa,
     _line_fit,
     _line_ok,
+    _line_ok_floats,
     _ok,
     _pca_frame,
     _turns,
@@ -57,6 +58,32 @@ def chains(draw, min_n: int = 2, max_n: int = 80) -> np.ndarray:
 @given(chains())
 def test_line_ok_is_the_line_fit_tolerance_check(p):
     assert _line_ok(p, TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+
+
+@given(chains(max_n=30))
+def test_short_line_test_in_floats_agrees_with_the_array_code(p):
+    assert _line_ok_floats(p.tolist(), TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+
+
+@given(chains(min_n=3, max_n=30), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
+def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
+    import nervecore.fitting as fitting
+
+    small = fitting._arc_fit_floats(p, *tols)
+    saved = fitting._SMALL_ARC
+    fitting._SMALL_ARC = 0  # force the array code
+    try:
+        ref = _arc_fit(p, *tols)
+    finally:
+        fitting._SMALL_ARC = saved
+    if small is fitting._NO_CHORD:
+        return
+    assert (small is None) == (ref is None)
+    if ref is not None:
+        assert small[0] == ref[0]
+        for k in ("center", "normal", "x_axis", "radius", "angles"):
+            np.testing.assert_allclose(np.asarray(small[1][k], float), np.asarray(ref[1][k], float), atol=1e-9)
+        np.testing.assert_allclose(small[2], ref[2], atol=1e-12)
 
 
 # ---------------------------------------------------------------------- PCA frame, Kasa
