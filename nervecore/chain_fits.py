@@ -129,26 +129,36 @@ class ChainFits:
     def _guess(self, kind: str, s: int, good: int, bad: int) -> int:
         """The last vertex in (good, bad) before the vertices stray more than ``mx`` from the
         primitive fitted to pts[s..good] extended past its end (the line through its ends,
-        the arc's circle); ``good`` when the first one already strays."""
-        q = self.pts[good + 1 : bad]
+        the arc's circle); ``good`` when the first one already strays. Python floats, walking
+        out from ``good`` and stopping at the first stray vertex (usually a few steps)."""
+        mx2 = self.mx * self.mx
+        q = self.pts[good + 1 : bad].tolist()
         if kind == "line":
-            a = self.pts[s]
-            d = self.pts[good] - a
-            L2 = float(d.dot(d))
+            ax, ay, az = self.pts[s].tolist()
+            bx, by, bz = self.pts[good].tolist()
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            L2 = dx * dx + dy * dy + dz * dz
             if not L2 > 0:
                 return (good + bad) // 2
-            P = q - a
-            r = P - np.multiply.outer(P.dot(d) * (1.0 / L2), d)
-            dist2 = np.einsum("ij,ij->i", r, r)
-        else:
-            fit = self.arc_fit(s, good)
-            if fit is None or fit[0] != "arc":
-                return (good + bad) // 2
-            p = fit[1]
-            w = q - p["center"]
-            h = w.dot(p["normal"])
-            w = w - np.multiply.outer(h, p["normal"])
-            t = np.sqrt(np.einsum("ij,ij->i", w, w)) - p["radius"]
-            dist2 = h * h + t * t
-        far = np.flatnonzero(dist2 > self.mx * self.mx)
-        return good + (int(far[0]) if len(far) else len(q))
+            for i, (x, y, z) in enumerate(q):
+                px, py, pz = x - ax, y - ay, z - az
+                t = (px * dx + py * dy + pz * dz) / L2
+                rx, ry, rz = px - t * dx, py - t * dy, pz - t * dz
+                if rx * rx + ry * ry + rz * rz > mx2:
+                    return good + i
+            return good + len(q)
+        fit = self.arc_fit(s, good)
+        if fit is None or fit[0] != "arc":
+            return (good + bad) // 2
+        p = fit[1]
+        cx, cy, cz = np.asarray(p["center"], dtype=np.float64).tolist()
+        nx, ny, nz = np.asarray(p["normal"], dtype=np.float64).tolist()
+        radius = float(p["radius"])
+        for i, (x, y, z) in enumerate(q):
+            wx, wy, wz = x - cx, y - cy, z - cz
+            h = wx * nx + wy * ny + wz * nz
+            wx, wy, wz = wx - h * nx, wy - h * ny, wz - h * nz
+            t = math.sqrt(wx * wx + wy * wy + wz * wz) - radius
+            if h * h + t * t > mx2:
+                return good + i
+        return good + len(q)

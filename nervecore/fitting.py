@@ -268,10 +268,14 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
     p = pts.tolist()
     n = len(p)
     ax, ay, az = p[0]
-    P = [(x - ax, y - ay, z - az) for x, y, z in p]
+    P = []
+    size = 0.0
+    for x, y, z in p:
+        u, v, w = x - ax, y - ay, z - az
+        P.append((u, v, w))
+        size = max(size, abs(u), abs(v), abs(w))
     c0, c1, c2 = P[-1]
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    size = max(max(abs(u), abs(v), abs(w)) for u, v, w in P)
     if not size > 0:
         return None
     if not L > 1e-9 * size:
