@@ -368,6 +368,17 @@ def _pca_frame(Q: np.ndarray) -> np.ndarray:
     cheaper than ``np.linalg.eigh`` on one small matrix. Falls back to ``eigh`` when the
     spread has no clear least direction (isotropic, or a line of points)."""
     (c00, c01, c02), (_, c11, c12), (_, _, c22) = (Q.T @ Q).tolist()
+    frame = _frame_of_scatter(c00, c01, c02, c11, c12, c22)
+    if frame is not None:
+        u, v, n = frame
+        return np.array([[u[0], v[0], n[0]], [u[1], v[1], n[1]], [u[2], v[2], n[2]]])
+    w, vec = np.linalg.eigh(Q.T @ Q)
+    return np.stack([vec[:, 2], vec[:, 1], _cross(vec[:, 2], vec[:, 1])], axis=1)
+
+
+def _frame_of_scatter(c00: float, c01: float, c02: float, c11: float, c12: float, c22: float):
+    """(u, v, n) float triples of :func:`_pca_frame` from the scatter matrix's entries, or
+    None when the least direction is not well defined."""
     q = (c00 + c11 + c22) / 3.0
     p1 = c01 * c01 + c02 * c02 + c12 * c12
     p2 = (c00 - q) ** 2 + (c11 - q) ** 2 + (c22 - q) ** 2 + 2.0 * p1
@@ -389,36 +400,123 @@ def _pca_frame(Q: np.ndarray) -> np.ndarray:
             s = math.sqrt(bn)
             n = (best[0] / s, best[1] / s, best[2] / s)
             u, v = _perp_basis_floats(n)
-            return np.array([[u[0], v[0], n[0]], [u[1], v[1], n[1]], [u[2], v[2], n[2]]])
-    w, vec = np.linalg.eigh(Q.T @ Q)
-    return np.stack([vec[:, 2], vec[:, 1], _cross(vec[:, 2], vec[:, 1])], axis=1)
+            return u, v, n
+    return None
+
+
+def _kasa_moments(sxx: float, sxy: float, syy: float, sxz: float, syz: float, sz: float, n: float
+                  ) -> Optional[Tuple[float, float, float]]:
+    """Cramer-rule solution of the Kasa normal equations of centred points (sx = sy = 0):
+    the centre (cx, cy) and squared radius, or None when singular."""
+    # A [D, E, F] = -[sxz, syz, sz] with A = [[sxx, sxy, 0], [sxy, syy, 0], [0, 0, n]]
+    det = sxx * syy - sxy * sxy
+    if not (math.isfinite(det) and det != 0.0 and n > 0):
+        return None
+    D = -(sxz * syy - sxy * syz) / det
+    E = -(sxx * syz - sxy * sxz) / det
+    F = -sz / n
+    cx, cy = -0.5 * D, -0.5 * E
+    return cx, cy, cx * cx + cy * cy - F
 
 
 def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
     """Algebraic (Kasa) circle x^2 + y^2 + D x + E y + F = 0 through 2D points: its centre
-    (cx, cy) and squared radius, or None when the normal equations are singular. The 3x3
-    system (of the centred points) is solved by Cramer's rule in Python floats
-    (``np.linalg.solve`` costs more than the rest of the fit on a few dozen points)."""
-    # centred coordinates keep the normal equations well conditioned (sx = sy = 0)
-    xm, ym = float(_SUM(x)) / len(x), float(_SUM(y)) / len(y)
-    x, y = x - xm, y - ym
-    z = x * x + y * y
-    XY = np.stack([x, y])
-    (sxx, sxy), (_, syy) = (XY @ XY.T).tolist()
-    sx, sy = XY.sum(axis=1).tolist()
-    sxz, syz = (XY @ z).tolist()
-    sz, n = float(z.sum()), float(len(x))
-    # A [D, E, F] = -[sxz, syz, sz] with A = [[sxx, sxy, sx], [sxy, syy, sy], [sx, sy, n]]
-    m00, m01, m02 = syy * n - sy * sy, sxy * n - sy * sx, sxy * sy - syy * sx
-    det = sxx * m00 - sxy * m01 + sx * m02
-    if not (math.isfinite(det) and det != 0.0):
+    (cx, cy) and squared radius, or None when the normal equations are singular. The points
+    are centred first (well-conditioned, decoupled normal equations) and the 3x3 system is
+    solved in Python floats (``np.linalg.solve`` costs more than the rest of the fit)."""
+    n = len(x)
+    xm, ym = float(_SUM(x)) / n, float(_SUM(y)) / n
+    M = np.stack([x - xm, y - ym])
+    z = np.einsum("ij,ij->j", M, M)
+    (sxx, sxy), (_, syy) = M.dot(M.T).tolist()
+    sxz, syz = M.dot(z).tolist()
+    got = _kasa_moments(sxx, sxy, syy, sxz, syz, float(_SUM(z)), float(n))
+    return None if got is None else (got[0] + xm, got[1] + ym, got[2])
+
+
+# Loops and arc middles up to this many vertices get their PCA plane and Kasa circle in
+# Python floats (small holes are ~13-vertex loops at 64^3).
+_SMALL_CIRCLE = 16
+_FALLBACK = object()
+
+
+def _plane_circle_floats(p: List[List[float]]):
+    """PCA plane and Kasa circle of a short list of points in Python floats: (centroid,
+    (u, v, n) frame, [(x, y, h)] plane coordinates, cx, cy, r2); None when the circle is
+    singular, ``_FALLBACK`` when the plane is not well defined (the array code decides)."""
+    k = len(p)
+    mx_ = sum(q[0] for q in p) / k
+    my_ = sum(q[1] for q in p) / k
+    mz_ = sum(q[2] for q in p) / k
+    Q = [(x - mx_, y - my_, z - mz_) for x, y, z in p]
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    for x, y, z in Q:
+        c00 += x * x
+        c01 += x * y
+        c02 += x * z
+        c11 += y * y
+        c12 += y * z
+        c22 += z * z
+    frame = _frame_of_scatter(c00, c01, c02, c11, c12, c22)
+    if frame is None:
+        return _FALLBACK
+    u, v, nn = frame
+    X = [(x * u[0] + y * u[1] + z * u[2], x * v[0] + y * v[1] + z * v[2], x * nn[0] + y * nn[1] + z * nn[2])
+         for x, y, z in Q]
+    xm = sum(q[0] for q in X) / k
+    ym = sum(q[1] for q in X) / k
+    sxx = sxy = syy = sxz = syz = sz = 0.0
+    for x, y, _ in X:
+        x, y = x - xm, y - ym
+        zz = x * x + y * y
+        sxx += x * x
+        sxy += x * y
+        syy += y * y
+        sxz += x * zz
+        syz += y * zz
+        sz += zz
+    got = _kasa_moments(sxx, sxy, syy, sxz, syz, sz, float(k))
+    if got is None:
         return None
-    b0, b1, b2 = -sxz, -syz, -sz
-    D = (b0 * m00 - sxy * (b1 * n - sy * b2) + sx * (b1 * sy - syy * b2)) / det
-    E = (sxx * (b1 * n - sy * b2) - b0 * m01 + sx * (sxy * b2 - b1 * sx)) / det
-    F = (sxx * (syy * b2 - b1 * sy) - sxy * (sxy * b2 - b1 * sx) + b0 * m02) / det
-    cx, cy = -0.5 * D, -0.5 * E
-    return cx + xm, cy + ym, cx * cx + cy * cy - F
+    return (mx_, my_, mz_), frame, X, got[0] + xm, got[1] + ym, got[2]
+
+
+def _circle_fit_floats(pts: np.ndarray, q: np.ndarray):
+    """:func:`_circle_fit` of a short loop in Python floats (``q``: the loop without its
+    repeated last point); ``_FALLBACK`` when the array code should decide."""
+    got = _plane_circle_floats(q.tolist())
+    if got is None or got is _FALLBACK:
+        return got
+    c0, (u, v, nn), X, cx, cy, r2 = got
+    if not (math.isfinite(r2) and r2 > 0):
+        return None
+    radius = math.sqrt(r2)
+    res = []
+    turn = 0.0
+    prev = None
+    for x, y, h in X:
+        dx, dy = x - cx, y - cy
+        t = math.hypot(dx, dy) - radius
+        res.append(math.sqrt(h * h + t * t))
+        ang = math.atan2(dy, dx)
+        if prev is not None:
+            turn += (ang - prev + math.pi) % (2.0 * math.pi) - math.pi
+        prev = ang
+    if abs(turn) < math.pi:
+        return None  # the loop does not wind around its centre
+    center = tuple(c0[i] + cx * u[i] + cy * v[i] for i in range(3))
+    q0 = q[0].tolist()
+    w = (q0[0] - center[0], q0[1] - center[1], q0[2] - center[2])
+    d = w[0] * nn[0] + w[1] * nn[1] + w[2] * nn[2]
+    w = (w[0] - d * nn[0], w[1] - d * nn[1], w[2] - d * nn[2])
+    nx = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if not nx > 0:
+        return None
+    normal = np.array(nn) if turn >= 0 else -np.array(nn)
+    if len(q) < len(pts):
+        res.append(res[0])
+    return "circle", {"center": np.array(center), "normal": normal, "radius": radius,
+                      "x_axis": np.array(w) / nx, "angles": [0.0, 2 * np.pi]}, np.array(res)
 
 
 def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
@@ -426,6 +524,10 @@ def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
     q = pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
     if len(q) < 3:
         return None
+    if len(q) <= _SMALL_CIRCLE:
+        got = _circle_fit_floats(pts, q)
+        if got is not _FALLBACK:
+            return got
     c0 = q.mean(axis=0)
     Q = q - c0
     frame = _pca_frame(Q)
@@ -781,6 +883,15 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
     """Centre of the free least-squares circle (PCA plane, Kasa fit) of an arc's points."""
     if len(pts) < 3:
         return None
+    if len(pts) <= _SMALL_CIRCLE:
+        got = _plane_circle_floats(pts.tolist())
+        if got is None:
+            return None
+        if got is not _FALLBACK:
+            c0, (u, v, _), _, cx, cy, _ = got
+            if not (math.isfinite(cx) and math.isfinite(cy)):
+                return None
+            return np.array([c0[i] + cx * u[i] + cy * v[i] for i in range(3)])
     c0 = pts.mean(axis=0)
     Q = pts - c0
     frame = _pca_frame(Q)

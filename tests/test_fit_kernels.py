@@ -292,3 +292,31 @@ def test_bspline_knots_are_the_parameter_quantiles(p):
     u = s[keep] / s[-1]
     q = np.linspace(0, 1, len(inner) + 2)[1:-1]
     np.testing.assert_allclose(inner, np.quantile(u, q), atol=1e-12)
+
+
+@given(st.integers(0, 2**31), st.integers(3, 16), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
+       st.sampled_from([0.0, 0.1, 0.3]))
+def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, n, r, span, noise):
+    import nervecore.fitting as fitting
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, span, n, endpoint=span > 6.2)
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
+         + rng.normal(0, noise * L, (n, 3)))
+    loop = np.concatenate([p, p[:1]])
+    small_c, small_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
+    saved = fitting._SMALL_CIRCLE
+    fitting._SMALL_CIRCLE = 0  # force the array code
+    try:
+        ref_c, ref_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
+    finally:
+        fitting._SMALL_CIRCLE = saved
+    assert (small_m is None) == (ref_m is None)
+    if ref_m is not None:
+        np.testing.assert_allclose(small_m, ref_m, atol=1e-9 * (1 + np.abs(ref_m).max()))
+    assert (small_c is None) == (ref_c is None)
+    if ref_c is not None:
+        for k in ("center", "normal", "x_axis", "radius"):
+            np.testing.assert_allclose(np.asarray(small_c[1][k], float), np.asarray(ref_c[1][k], float), atol=1e-9)
+        np.testing.assert_allclose(small_c[2], ref_c[2], atol=1e-9)
