@@ -121,7 +121,7 @@ _MAX, _SUM = np.maximum.reduce, np.add.reduce  # the ufunc reductions, without n
 # Below this many vertices the line test runs on Python floats: NumPy's fixed cost per call
 # (~1 us, ten calls) outweighs the per-vertex loop (measured crossover ~35 vertices; most
 # tests in the segmentation are on 4-16 vertices).
-_SMALL_LINE = 24
+_SMALL_LINE = 28
 
 
 def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
@@ -207,7 +207,6 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
         # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
         k = float(y.dot(x * x - L * x + y * y)) / (2.0 * syy)
         cx, cy = 0.5 * L, k
-        e1, m = np.array(e1), np.array(m)
     else:
         c0 = P.mean(axis=0)
         w, vec = np.linalg.eigh((P - c0).T @ (P - c0))
@@ -221,6 +220,7 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
         except np.linalg.LinAlgError:
             return None
         cx, cy = -0.5 * float(sol[0]), -0.5 * float(sol[1])
+        e1, m = tuple(e1.tolist()), tuple(m.tolist())
     radius = math.hypot(cx, cy)
     if not (math.isfinite(radius) and radius > 0):
         return None
@@ -236,7 +236,8 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     th = np.cumsum((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi)
     end = float(th[-1])
     res = np.sqrt(r2)
-    center = a + cx * e1 + cy * m
+    a0, a1, a2 = a.tolist()
+    center = np.array([a0 + cx * e1[0] + cy * m[0], a1 + cx * e1[1] + cy * m[1], a2 + cx * e1[2] + cy * m[2]])
     x_axis = (a - center) / radius
     if L <= 1e-9 * size:
         if abs(abs(end) - 2 * np.pi) > 0.5 * np.pi:
@@ -257,7 +258,7 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
 
 
 # Below this many vertices the arc fit runs on Python floats (measured crossover ~22).
-_SMALL_ARC = 16
+_SMALL_ARC = 18
 _NO_CHORD = object()  # the range returns to its start: the loop case, left to the array code
 
 

@@ -320,3 +320,15 @@ def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, 
         for k in ("center", "normal", "x_axis", "radius"):
             np.testing.assert_allclose(np.asarray(small_c[1][k], float), np.asarray(ref_c[1][k], float), atol=1e-9)
         np.testing.assert_allclose(small_c[2], ref_c[2], atol=1e-9)
+
+
+def test_arc_fit_of_a_loop_back_to_its_start_is_a_circle_through_it():
+    t = np.linspace(0, 2 * np.pi, 25)
+    p = np.stack([0.3 + 0.2 * np.cos(t), 0.1 + 0.2 * np.sin(t), np.full(25, 0.05)], axis=1)
+    p[-1] = p[0]
+    for sub in (p, p[::2]):  # long (array code) and short
+        f = _arc_fit(np.concatenate([sub[:-1], p[:1]]) if len(sub) < len(p) else sub, TOL, MX)
+        assert f is not None and f[0] == "circle"
+        assert f[1]["radius"] == pytest.approx(0.2, rel=1e-6)
+        np.testing.assert_allclose(f[1]["center"], [0.3, 0.1, 0.05], atol=1e-6)
+        np.testing.assert_allclose(f[1]["center"] + 0.2 * f[1]["x_axis"], p[0], atol=1e-6)
