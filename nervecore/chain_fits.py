@@ -11,7 +11,7 @@ chains of a CAD part it costs more than the single tests it replaces.)
 from __future__ import annotations
 
 import math
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 

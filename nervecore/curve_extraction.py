@@ -17,8 +17,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import (FIT_DEFAULTS, Piece, _arc_fit, _cross_floats, _dot3, _end_tangents, _prim, path_pieces,
-                      piece_curve)
+from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _prim, path_pieces, piece_curve
+from .primitive_fits import _arc_fit, _cross_floats, _dot3
 from .pwl import PWL
 
 __all__ = ["extract_curves"]

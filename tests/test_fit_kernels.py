@@ -12,22 +12,8 @@ from hypothesis import strategies as st
 
 from nervecore import PWL
 from nervecore.curves import Curve
-from nervecore.fitting import (
-    FIT_DEFAULTS,
-    _arc_fit,
-    _chain_fits,
-    _circle_fit,
-    _kasa,
-    _line_fit,
-    _line_ok,
-    _line_ok_floats,
-    _ok,
-    _pca_frame,
-    _turns,
-    fit_bspline,
-    path_pieces,
-    piece_curve,
-)
+from nervecore.fitting import FIT_DEFAULTS, _chain_fits, _turns, fit_bspline, path_pieces, piece_curve
+from nervecore.primitive_fits import _arc_fit, _circle_fit, _kasa, _line_fit, _line_ok, _line_ok_floats, _ok, _pca_frame
 
 from .test_refine import L, R, random_graphs
 
@@ -67,7 +53,7 @@ def test_short_line_test_in_floats_agrees_with_the_array_code(p):
 
 @given(chains(min_n=3, max_n=30), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
 def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
-    import nervecore.fitting as fitting
+    import nervecore.primitive_fits as fitting
 
     small = fitting._arc_fit_floats(p, *tols)
     saved = fitting._SMALL_ARC
@@ -125,7 +111,7 @@ def test_kasa_of_degenerate_points_is_none_or_finite():
 
 
 def _reference_circle_fit(pts):
-    """The loop circle of fitting._circle_fit with numpy's eigh and solve (the former code)."""
+    """The loop circle of primitive_fits._circle_fit with numpy's eigh and solve (the former code)."""
     q = pts[:-1]
     c0 = q.mean(axis=0)
     Q = q - c0
@@ -297,7 +283,7 @@ def test_bspline_knots_are_the_parameter_quantiles(p):
 @given(st.integers(0, 2**31), st.integers(3, 16), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
        st.sampled_from([0.0, 0.1, 0.3]))
 def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, n, r, span, noise):
-    import nervecore.fitting as fitting
+    import nervecore.primitive_fits as fitting
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0, span, n, endpoint=span > 6.2)
