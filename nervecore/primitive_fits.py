@@ -224,15 +224,11 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
     """:func:`_arc_fit` of a short range in Python floats (the same formulas, vertex by
     vertex; stops at the first vertex farther than ``mx``). Returns ``_NO_CHORD`` for a range
     back to its start, which the array code handles."""
-    p = pts.tolist()
-    n = len(p)
-    ax, ay, az = p[0]
-    P = []
-    size = 0.0
-    for x, y, z in p:
-        u, v, w = x - ax, y - ay, z - az
-        P.append((u, v, w))
-        size = max(size, abs(u), abs(v), abs(w))
+    n = len(pts)
+    ax, ay, az = pts[0].tolist()
+    flat = (pts - pts[0]).ravel().tolist()
+    size = max(map(abs, flat))
+    P = list(zip(flat[0::3], flat[1::3], flat[2::3]))
     c0, c1, c2 = P[-1]
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     if not size > 0:
