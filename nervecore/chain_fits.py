@@ -22,7 +22,7 @@ class ChainFits:
     """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
 
     ``single_line(points) -> bool`` and ``single_arc(points) -> fit or None`` are the
-    one-range tests (a fit is ``nervecore.fitting``'s (kind, params, residuals) of an "arc" or
+    one-range tests (a fit is ``nervecore.primitive_fits``' (kind, params, residuals) of an "arc" or
     a "circle" back to the range's start; it is kept, so accepted pieces are not refitted);
     ``mx`` and ``flat_turn_deg`` define the flat-arc rule of :func:`nervecore.fitting._prim`.
     """
