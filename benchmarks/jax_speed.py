@@ -27,29 +27,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from model_speed import synthetic_part  # noqa: E402
+from model_speed import median, synthetic_part  # noqa: E402  (median: wall, CPU, fastest)
 
 from nervecore.model import ModelConfig, create_model, outputs_to_grid, prepare_inputs  # noqa: E402
-
-
-def median(fn, repeats: int) -> float:
-    """Median wall-clock seconds of ``repeats`` calls."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
-def median_cpu(fn, repeats: int) -> float:
-    """Median process CPU seconds (all threads) of ``repeats`` calls: steadier on a shared machine."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return float(np.median(times))
 
 
 def timed(fn) -> float:
@@ -112,22 +92,21 @@ def main() -> None:
             return outputs_to_grid(m.predict_inputs(x, mask_e), x, threshold)
 
         cold = timed(lambda: predict(model, targets.mask_e))
-        t_pred = median(lambda: predict(model, targets.mask_e), args.repeats)
-        c_pred = median_cpu(lambda: predict(model, targets.mask_e), args.repeats)
+        t_pred, c_pred, _ = median(lambda: predict(model, targets.mask_e), args.repeats)
         predict(model, inputs.mask_o)  # compiles the decoders for the M_o bucket
-        t_worst = median(lambda: predict(model, inputs.mask_o), args.repeats)
-        t_in = median(lambda: prepare_inputs(shape.points, model.config), args.repeats)
-        t_net = median(lambda: model.predict_inputs(inputs, targets.mask_e), args.repeats)
+        t_worst = median(lambda: predict(model, inputs.mask_o), args.repeats)[0]
+        t_in = median(lambda: prepare_inputs(shape.points, model.config), args.repeats)[0]
+        t_net = median(lambda: model.predict_inputs(inputs, targets.mask_e), args.repeats)[0]
         cold_train = timed(lambda: model._train_step(inputs, targets))
-        t_train = median(lambda: model._train_step(inputs, targets), args.train_repeats)
+        t_train = median(lambda: model._train_step(inputs, targets), args.train_repeats)[0]
         row = (f"{width:>5} {cold - t_pred:>9.2f} {t_pred:>9.3f} {c_pred:>6.3f} {t_in:>8.3f} {t_net:>9.3f} {int(targets.mask_e.sum()):>5} "
                f"{t_worst:>7.3f} {int(inputs.mask_o.sum()):>5} {cold_train - t_train:>15.2f} {t_train:>12.3f}")
         if args.compare_torch:
             tm = create_model("torch", resolution=args.resolution, width=width)
             predict(tm, targets.mask_e)
-            tp = median(lambda: predict(tm, targets.mask_e), args.repeats)
+            tp = median(lambda: predict(tm, targets.mask_e), args.repeats)[0]
             tm._train_step(inputs, targets)
-            tt = median(lambda: tm._train_step(inputs, targets), args.train_repeats)
+            tt = median(lambda: tm._train_step(inputs, targets), args.train_repeats)[0]
             row += f" {tp:>15.3f} {tt:>13.3f}"
         print(row, flush=True)
     if args.parity:

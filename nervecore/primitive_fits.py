@@ -22,6 +22,11 @@ import numpy as np
 
 __all__: List[str] = []  # internal: used by nervecore.fitting and nervecore.curve_extraction
 
+# A fit is (kind, params, residuals); params as Curve wants them. Curves are built only for
+# accepted pieces, because building one validates its parameters (slow in the inner loops).
+_Fit = Tuple[str, dict, np.ndarray]
+
+
 # ---------------------------------------------------------------------- residual helpers
 def _ok(d: np.ndarray, tol: float, mx: float) -> bool:
     """RMS of the residuals <= tol and every residual <= mx."""
@@ -30,37 +35,9 @@ def _ok(d: np.ndarray, tol: float, mx: float) -> bool:
     return float(d.max()) <= mx and float(d @ d) <= tol * tol * len(d)
 
 
-def _unit(x: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(x)
-    return x / n if n > 0 else x
-
-
-_AXES = np.eye(3)
-
-
-def _perp_basis(d: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors orthogonal to unit ``d`` and to each other."""
-    e2 = _cross(d, _AXES[int(np.argmin(np.abs(d)))])
-    e2 = e2 / np.sqrt(e2 @ e2)
-    return e2, _cross(d, e2)
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _angles(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-    """Unwrapped polar angles of (dx, dy) relative to the first one."""
-    ang = np.arctan2(dy, dx)
-    d = np.diff(ang)
-    d = (d + np.pi) % (2.0 * np.pi) - np.pi
-    return np.concatenate([[0.0], np.cumsum(d)])
-
-
-# A fit is (kind, params, residuals); params as Curve wants them. Curves are built only for
-# accepted pieces, because building one validates its parameters (slow in the inner loops).
-_Fit = Tuple[str, dict, np.ndarray]
 
 
 def _line_fit(pts: np.ndarray) -> _Fit:
@@ -299,7 +276,7 @@ def _cross_floats(a, b) -> Tuple[float, float, float]:
 
 
 def _perp_basis_floats(d) -> Tuple[Tuple[float, float, float], Tuple[float, float, float]]:
-    """:func:`_perp_basis` on Python floats: two unit vectors orthogonal to unit ``d``
+    """Two unit vectors orthogonal to unit ``d`` and to each other, in Python floats
     (crossed with the axis ``d`` is least aligned with; ties go to the first, as np.argmin)."""
     d0, d1, d2 = d
     a0, a1, a2 = abs(d0), abs(d1), abs(d2)
