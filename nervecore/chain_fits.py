@@ -51,7 +51,10 @@ class ChainFits:
         """The arc (or circle) fit of pts[a..b] through both ends, or None when it misses."""
         key = (a, b)
         if key not in self._arc:
-            self._arc[key] = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
+            fit = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
+            if fit is not None and fit[0] == "arc" and self._flat(fit[1]) is False:
+                fit = None  # too flat for an arc, bowing too far for a line
+            self._arc[key] = fit
         return self._arc[key]
 
     def arc(self, a: int, b: int) -> bool:
@@ -72,10 +75,15 @@ class ChainFits:
             return None
         if fit[0] != "arc":
             return fit[0]
-        turn, radius = abs(float(fit[1]["angles"][1])), float(fit[1]["radius"])
-        if turn <= self.flat_turn and radius * (1.0 - math.cos(min(turn, math.pi) / 2.0)) <= self.mx:
-            return "line"
-        return "arc"
+        return "line" if self._flat(fit[1]) else "arc"
+
+    def _flat(self, params: dict) -> Optional[bool]:
+        """For an arc turning by at most flat_turn: does it bow from its chord by at most
+        mx (True: a line) or more (False: no primitive)? None for arcs that turn more."""
+        turn = abs(float(params["angles"][1]))
+        if turn > self.flat_turn:
+            return None
+        return float(params["radius"]) * (1.0 - math.cos(turn / 2.0)) <= self.mx
 
     def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:
         """A largest e (<= n - 1) with pts[s..e] passing the ``kind`` test: pts[s..e] passes

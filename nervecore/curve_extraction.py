@@ -3,7 +3,9 @@
 Endpoints are the vertices of degree != 2; curves are the paths between endpoints and the
 closed loops of degree-2 vertices (:meth:`nervecore.pwl.PWL.paths`). Each path is split where
 the CAD primitive changes - at sharp corners and where a line/arc fit breaks - and every piece
-fitted (:func:`nervecore.fitting.path_pieces`). Then, at each junction, two pieces that
+fitted (:func:`nervecore.fitting.path_pieces`), with each junction vertex first moved to where
+its paths meet (:mod:`nervecore.meeting_points`: a junction cube's point is the mean of all
+its curves, off each of them). Then, at each junction, two pieces that
 continue each other smoothly and together still fit one line or arc (a line running through
 a T-junction, a circle through the vertices where other edges meet it) are merged, so each
 output curve is one primitive. Curves ending at the same vertex share it exactly.
@@ -18,6 +20,7 @@ import numpy as np
 
 from .curves import Curve
 from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _prim, path_pieces, piece_curve
+from .meeting_points import junction_points_flat
 from .primitive_fits import _arc_fit, _cross_floats, _dot3
 from .pwl import PWL
 
@@ -174,17 +177,16 @@ def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, 
                 pieces[i] = ((fit[0], q, fit[2]), sup)
 
 
-def _line_paths(v: np.ndarray, paths: List[np.ndarray], tol: float, mx: float) -> np.ndarray:
-    """Which open paths fit their chord within tolerance (the line test of
-    :func:`nervecore.fitting.path_pieces`, vectorised over all paths)."""
-    if not paths:
+def _line_paths(v: np.ndarray, idx: np.ndarray, starts: np.ndarray, lens: np.ndarray, tol: float,
+                mx: float) -> np.ndarray:
+    """Which open paths (path i: ``idx[starts[i] : starts[i] + lens[i]]``) fit their chord
+    within tolerance (the line test of :func:`nervecore.fitting.path_pieces`, vectorised over
+    all paths)."""
+    if len(lens) == 0:
         return np.zeros(0, dtype=bool)
-    lens = np.array([len(p) for p in paths])
-    idx = np.concatenate(paths)
-    starts = np.cumsum(lens) - lens
     a = v[idx[starts]]
     b = v[idx[starts + lens - 1]]
-    seg = np.repeat(np.arange(len(paths)), lens)
+    seg = np.repeat(np.arange(len(lens)), lens)
     d = (b - a)[seg]
     P = v[idx] - a[seg]
     L2 = np.einsum("ij,ij->i", d, d)
@@ -218,12 +220,18 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     pieces: List[Piece] = []
     ends: List[List[int]] = []
     paths = pwl.paths()
-    is_line = _line_paths(pwl.vertices, paths, o["fit_tol"] * 2.0 / r, o["fit_max"] * 2.0 / r)
+    lens = np.fromiter(map(len, paths), dtype=np.int64, count=len(paths))
+    idx = np.concatenate(paths) if paths else np.zeros(0, dtype=np.int64)
+    starts = np.cumsum(lens) - lens
+    v = pwl.vertices
+    if o["split"] and paths:  # fit to junctions moved where their curves meet
+        v = junction_points_flat(v, deg, idx, starts, lens, 2.0 / r)
+    is_line = _line_paths(v, idx, starts, lens, o["fit_tol"] * 2.0 / r, o["fit_max"] * 2.0 / r)
     for path, line in zip(paths, is_line.tolist()):
         closed = len(path) > 2 and path[0] == path[-1] and deg[path[0]] == 2
         if len(path) <= 3 and path[0] == path[-1] and not closed:
             continue  # a self-loop or a doubled edge back to its junction: no curve
-        pts = pwl.vertices[path]
+        pts = v[path]
         if line:  # most paths: one line, found for all paths at once below
             got = [(("line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))), pts)]
         else:

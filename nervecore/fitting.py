@@ -67,9 +67,10 @@ FIT_DEFAULTS = {
     # arc fitted to jittered points is off by ~10 degrees); a chain whose pieces meet at kinks
     # is a freeform curve cut into primitives by the greedy fit, and becomes one B-spline.
     "smooth_angle": 22.5,
-    # An arc turning by less than this and bowing from its chord by less than fit_max is a
-    # line: learned grids bend long straight edges by ~half a cube, i.e. turns of a few
-    # degrees (4 degrees over 28 cubes); real fillets and arcs turn far more.
+    # An arc turning by less than this is a line if it bows from its chord by less than
+    # fit_max (learned grids bend long straight edges by ~half a cube, i.e. turns of a few
+    # degrees: 4 degrees over 28 cubes), else no primitive (see _prim); real fillets and
+    # arcs turn far more.
     "flat_turn": 20.0,
     "degree": 2,  # B-spline degree (the paper's "order 3")
     # False: one curve per path (line / circle / arc / B-spline), no primitive splitting -
@@ -260,17 +261,23 @@ Piece = Tuple[_Fit, np.ndarray]
 def _prim(pts: np.ndarray, tol: float, mx: float, flat_turn: float = FIT_DEFAULTS["flat_turn"]) -> Optional[_Fit]:
     """The simplest primitive (line, then arc) within tolerance, or None.
 
-    A flat arc - it turns by less than ``flat_turn`` degrees and bows away from its chord by
-    less than ``mx``, the largest deviation the fit tolerance calls noise - cannot be told
-    from a line at this tolerance: the line is returned. Learned grids bend long straight edges
-    by about half a cube (arcs of radii far beyond the part, turning a few degrees); fillets
-    and other real arcs turn much more and stay arcs.
+    A flat arc - it turns by less than ``flat_turn`` degrees - is never returned. If it bows
+    away from its chord by less than ``mx``, the largest deviation the fit tolerance calls
+    noise, it cannot be told from a line at this tolerance: the line is returned. Learned
+    grids bend long straight edges by about half a cube (arcs of radii far beyond the part,
+    turning a few degrees); fillets and other real arcs turn much more and stay arcs. If it
+    bows further, it is not a primitive (None): an arc that flat and that far from its chord
+    is more than ~17 cubes long with a radius beyond ~50 cubes, a rare CAD curve; far more
+    often it is a straight edge whose end vertices sit off it (the cube points of a rounded
+    corner), and the arc through those ends misses the straight part by most of a cube.
     """
     if _line_ok(pts, tol, mx):
         return _chord(pts)
     arc = _arc_fit(pts, tol, mx)
-    if arc is not None and arc[0] == "arc" and _is_flat(arc[1], mx, flat_turn):
-        return _chord(pts)
+    if arc is not None and arc[0] == "arc":
+        flat = _is_flat(arc[1], mx, flat_turn)
+        if flat is not None:
+            return _chord(pts) if flat else None
     return arc
 
 
@@ -280,10 +287,13 @@ def _chord(pts: np.ndarray) -> _Fit:
     return "line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))
 
 
-def _is_flat(params: dict, mx: float, turn_deg: float) -> bool:
+def _is_flat(params: dict, mx: float, turn_deg: float) -> Optional[bool]:
+    """For an arc turning by at most ``turn_deg``: does it bow from its chord by at most
+    ``mx`` (True) or more (False)? None for arcs that turn more."""
     turn = abs(float(params["angles"][1] - params["angles"][0]))
-    sagitta = float(params["radius"]) * (1.0 - np.cos(min(turn, np.pi) / 2.0))
-    return turn <= np.radians(turn_deg) and sagitta <= mx
+    if turn > math.radians(turn_deg):
+        return None
+    return float(params["radius"]) * (1.0 - math.cos(turn / 2.0)) <= mx
 
 
 
