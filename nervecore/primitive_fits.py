@@ -366,9 +366,11 @@ def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
     return None if got is None else (got[0] + xm, got[1] + ym, got[2])
 
 
-# Loops and arc middles up to this many vertices get their PCA plane and Kasa circle in
-# Python floats (small holes are ~13-vertex loops at 64^3).
-_SMALL_CIRCLE = 16
+# Loops up to _SMALL_LOOP vertices and arc middles up to _SMALL_CIRCLE vertices get their
+# PCA plane and Kasa circle in Python floats (measured crossovers with the array code: ~38
+# and ~27 vertices; small holes are ~13-vertex loops at 64^3, most loops 20-60).
+_SMALL_LOOP = 32
+_SMALL_CIRCLE = 24
 _FALLBACK = object()
 
 
@@ -456,7 +458,7 @@ def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
     q = pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
     if len(q) < 3:
         return None
-    if len(q) <= _SMALL_CIRCLE:
+    if len(q) <= _SMALL_LOOP:
         got = _circle_fit_floats(pts, q)
         if got is not _FALLBACK:
             return got

@@ -280,7 +280,7 @@ def test_bspline_knots_are_the_parameter_quantiles(p):
     np.testing.assert_allclose(inner, np.quantile(u, q), atol=1e-12)
 
 
-@given(st.integers(0, 2**31), st.integers(3, 16), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
+@given(st.integers(0, 2**31), st.integers(3, 32), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
        st.sampled_from([0.0, 0.1, 0.3]))
 def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, n, r, span, noise):
     import nervecore.primitive_fits as fitting
@@ -292,12 +292,12 @@ def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, 
          + rng.normal(0, noise * L, (n, 3)))
     loop = np.concatenate([p, p[:1]])
     small_c, small_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
-    saved = fitting._SMALL_CIRCLE
-    fitting._SMALL_CIRCLE = 0  # force the array code
+    saved = fitting._SMALL_CIRCLE, fitting._SMALL_LOOP
+    fitting._SMALL_CIRCLE = fitting._SMALL_LOOP = 0  # force the array code
     try:
         ref_c, ref_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
     finally:
-        fitting._SMALL_CIRCLE = saved
+        fitting._SMALL_CIRCLE, fitting._SMALL_LOOP = saved
     assert (small_m is None) == (ref_m is None)
     if ref_m is not None:
         np.testing.assert_allclose(small_m, ref_m, atol=1e-9 * (1 + np.abs(ref_m).max()))
