@@ -84,6 +84,25 @@ DEFAULTS: Dict[str, float] = {
 _OBLIQUE = np.array([0.5773502691896258, 0.5773502691896257, 0.5773502691896259]) + [1e-3, -2e-3, 1e-3]
 
 
+def _graph(vertices: np.ndarray, edges: np.ndarray) -> PWL:
+    """``PWL(vertices, edges)`` for arrays a step built itself, without the validation.
+
+    Only for a finite float64 (V, 3) ``vertices`` and a fresh int64 (E, 2) ``edges`` indexing
+    them (E may be 0): on those ``PWL.__post_init__`` checks what holds by construction and
+    stores the same values, so the object is identical; it is several microseconds a graph.
+    """
+    g = object.__new__(PWL)
+    object.__setattr__(g, "vertices", vertices)
+    object.__setattr__(g, "edges", edges)
+    return g
+
+
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(x, axis=1)`` of a real 2-D array: the very operations it runs
+    (squares, ``add.reduce`` over the rows, square root), without its Python overhead."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def _unique(a: np.ndarray) -> np.ndarray:
     """``np.unique`` of a 1-D integer array: sort and drop repeats (several times faster on
     the small arrays here)."""
@@ -116,15 +135,19 @@ def _simple_edges(edges: np.ndarray) -> np.ndarray:
         return np.zeros((0, 2), dtype=np.int64)
     n = int(b.max()) + 1
     key = _unique(a * n + b)  # 1-D keys: much faster than axis=0
-    return np.stack([key // n, key % n], axis=1)
+    out = np.empty((len(key), 2), dtype=np.int64)
+    np.divmod(key, n, out=(out[:, 0], out[:, 1]))  # (key // n, key % n) in one pass
+    return out
 
 
-def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
-    """Drop vertices without edges, renumbering the rest in order."""
+def _compact(vertices: np.ndarray, edges: np.ndarray, validate: bool = False) -> PWL:
+    """Drop vertices without edges, renumbering the rest in order. ``vertices`` come from a
+    valid graph unless ``validate`` (then the graph is built by ``PWL``, which checks them)."""
     keep = np.zeros(len(vertices), dtype=bool)
     keep[edges.ravel()] = True
     new = np.cumsum(keep) - 1
-    return PWL(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
+    make = PWL if validate else _graph
+    return make(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
 
 
 # Steps that find nothing to do return their input object, so the steps after them would
@@ -132,7 +155,8 @@ def _compact(vertices: np.ndarray, edges: np.ndarray) -> PWL:
 # dict to every graph it passes between steps (a private attribute: PWL is frozen and its
 # arrays are never changed after construction); these graphs live only inside refine(),
 # which drops the memo from the graph it returns, so no memo can go stale. Any other graph
-# gets a throwaway dict (nothing is cached across calls of a public step).
+# gets a throwaway dict (nothing is cached across calls of a public step). Tracked graphs are
+# simple (see _tracked), which lets some steps take shortcuts that hold only there.
 _MEMO = "_refine_memo"
 
 
@@ -163,6 +187,13 @@ def _cached(pwl: PWL, key: Hashable, make: Callable[[], Any]) -> Any:
     return memo[key]
 
 
+def _tracked(pwl: PWL) -> bool:
+    """Whether refine() passes ``pwl`` between its steps. Such a graph is simple, its edges
+    sorted (min, max) rows in increasing order: clean's output is, and every step keeps it so
+    (``_simple_edges``, or a subset of the edges renumbered in order)."""
+    return _MEMO in pwl.__dict__
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     """``a`` made read-only: memoised arrays are shared between steps."""
     a.setflags(write=False)
@@ -189,6 +220,15 @@ def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
         ptr = np.concatenate([[0], np.cumsum(deg)])
         return _frozen(ptr), _frozen(pwl.edges.ravel()[_slot_order(pwl) ^ 1])
     return _cached(pwl, "adj", make)
+
+
+def _neighbour_sums(pwl: PWL) -> np.ndarray:
+    """Each vertex's sum of neighbours, memoised. In a simple graph that is a degree-1
+    vertex's neighbour, and a degree-2 vertex's other neighbour plus the one it is entered
+    from, with no sorting (the float sums of vertex ids are exact integers)."""
+    e, n = pwl.edges, pwl.num_vertices
+    return _cached(pwl, "nsum", lambda: _frozen((np.bincount(e[:, 0], weights=e[:, 1], minlength=n)
+                                                 + np.bincount(e[:, 1], weights=e[:, 0], minlength=n)).astype(np.int64)))
 
 
 def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
@@ -232,21 +272,63 @@ def _chain_back(ends: np.ndarray, ptr: np.ndarray, nbr: np.ndarray, deg: np.ndar
     return cur, tails
 
 
+def _chain_back_simple(ends: np.ndarray, nsum: np.ndarray, deg: np.ndarray,
+                       steps: int) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`_chain_back` in a simple graph, from its :func:`_neighbour_sums`.
+
+    There a degree-1 vertex has one neighbour and a degree-2 vertex one besides the vertex a
+    walk came from (``nsum - prev``); a walk from a degree-1 end never comes back to it (that
+    would take a third edge at the end's neighbour), so walks stop only after ``steps`` edges
+    or at a vertex of degree != 2, as there: the same moves, at most ``steps`` of them.
+    """
+    tails = np.full((len(ends), max(steps, 0) + 1), -1, dtype=np.int64)
+    tails[:, 0] = ends
+    if steps < 1 or len(ends) == 0:
+        return ends.copy(), tails
+    prev, cur = ends.copy(), nsum[ends]  # the first move: to the end's only neighbour
+    tails[:, 1] = cur
+    live = np.flatnonzero(deg[cur] == 2)
+    for s in range(2, steps + 1):
+        if len(live) == 0:
+            break
+        c = cur[live]
+        nxt = nsum[c] - prev[live]
+        prev[live] = c
+        cur[live] = nxt
+        tails[live, s] = nxt
+        live = live[deg[nxt] == 2]
+    return cur, tails
+
+
 def _dangling(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Degree-1 vertices, their outward unit tangents (pointing out of the curve) and tails
     (see :func:`_chain_back`; memoised: shared, not to be modified)."""
     return _cached(pwl, ("dangling", steps), lambda: _dangling_uncached(pwl, steps))
 
 
+def _walks(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Degree-1 vertices with the vertex their :func:`_chain_back` walk of ``steps`` edges
+    reached and its tail; memoised (shared by the tangents and the spur test)."""
+    def make() -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        deg = _degrees(pwl)
+        ends = _frozen(np.flatnonzero(deg == 1))
+        if len(ends) == 0:
+            return ends, ends, _frozen(np.zeros((0, max(steps, 0) + 1), dtype=np.int64))
+        if _tracked(pwl):
+            back, tails = _chain_back_simple(ends, _neighbour_sums(pwl), deg, steps)
+        else:
+            ptr, nbr = _adjacency_of(pwl)
+            back, tails = _chain_back(ends, ptr, nbr, deg, steps)
+        return ends, _frozen(back), _frozen(tails)
+    return _cached(pwl, ("walks", steps), make)
+
+
 def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    deg = _degrees(pwl)
-    ends = _frozen(np.flatnonzero(deg == 1))
+    ends, back, tails = _walks(pwl, steps)
     if len(ends) == 0:
-        return ends, _frozen(np.zeros((0, 3))), _frozen(np.zeros((0, max(steps, 0) + 1), dtype=np.int64))
-    ptr, nbr = _adjacency_of(pwl)
-    back, tails = _chain_back(ends, ptr, nbr, deg, steps)
+        return ends, _frozen(np.zeros((0, 3))), tails
     t = pwl.vertices[ends] - pwl.vertices[back]
-    norm = np.linalg.norm(t, axis=1, keepdims=True)
+    norm = _row_norms(t)[:, None]
     t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
     return ends, _frozen(t), _frozen(tails)
 
@@ -263,7 +345,7 @@ def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -
         tol = merge_tol * cube_size(resolution)
         order = np.argsort(v @ _OBLIQUE, kind="stable")
         w = v[order]
-        same = np.linalg.norm(np.diff(w, axis=0), axis=1) <= tol
+        same = _row_norms(np.diff(w, axis=0)) <= tol
         if same.any():
             cluster = np.concatenate([[0], np.cumsum(~same)])  # runs of linked neighbours
             head = np.flatnonzero(np.concatenate([[True], ~same]))
@@ -286,19 +368,28 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
     ends = np.flatnonzero(deg == 1)
     if len(ends) == 0:
         return pwl
-    ptr, nbr = _adjacency_of(pwl)
-    u = nbr[ptr[ends]]
-    ok = deg[u] == 2
-    ends, u = ends[ok], u[ok]
-    if len(ends) == 0:
-        return pwl
-    two = nbr[ptr[u][:, None] + np.arange(2)]  # u's two neighbours; w is the one that is not v
-    w = np.where(two[:, 0] == ends, two[:, 1], two[:, 0])
+    if _tracked(pwl):  # simple: an end's neighbour u, and u's other neighbour w, from sums
+        nsum = _neighbour_sums(pwl)
+        u = nsum[ends]
+        ok = deg[u] == 2
+        ends, u = ends[ok], u[ok]
+        if len(ends) == 0:
+            return pwl
+        w = nsum[u] - ends
+    else:
+        ptr, nbr = _adjacency_of(pwl)
+        u = nbr[ptr[ends]]
+        ok = deg[u] == 2
+        ends, u = ends[ok], u[ok]
+        if len(ends) == 0:
+            return pwl
+        two = nbr[ptr[u][:, None] + np.arange(2)]  # u's two neighbours; w is the one that is not v
+        w = np.where(two[:, 0] == ends, two[:, 1], two[:, 0])
     v = pwl.vertices
     d1 = v[u] - v[w]
     d2 = v[ends] - v[u]
-    n1 = np.linalg.norm(d1, axis=1)
-    n2 = np.linalg.norm(d2, axis=1)
+    n1 = _row_norms(d1)
+    n2 = _row_norms(d2)
     cosang = np.einsum("ij,ij->i", d1, d2) / np.maximum(n1 * n2, 1e-300)
     hook = (cosang < np.cos(np.radians(hook_angle))) & (n1 > 0) & (n2 > 0) & (deg[w] >= 1)
     if not hook.any():
@@ -328,7 +419,7 @@ def reconnect(
         return pwl
     i, j = pairs[:, 0], pairs[:, 1]
     d = pos[j] - pos[i]
-    dist = np.linalg.norm(d, axis=1)
+    dist = _row_norms(d)
     t2 = np.divide(d, dist[:, None], out=np.zeros_like(d), where=dist[:, None] > 0)
     # t1 = outward tangent at p1; t3 = tangent at p2 in the travel direction = -outward(p2).
     score = np.einsum("ij,ij->i", out[i], t2) - np.einsum("ij,ij->i", out[j], t2)
@@ -337,15 +428,16 @@ def reconnect(
     if not new:
         return pwl
     e = np.concatenate([pwl.edges, ends[np.asarray(new)]])
-    return PWL(pwl.vertices, _simple_edges(e))
+    return _graph(pwl.vertices, _simple_edges(e))
 
 
 def _greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> List[Tuple[int, int]]:
     """Pairs (i, j) in increasing cost, skipping any that reuses an index (one pass: terminates)."""
-    used = np.zeros(n, dtype=bool)
+    used = [False] * n  # lists: element access is several times cheaper than an array's
+    il, jl = i.tolist(), j.tolist()
     out = []
     for k in np.argsort(cost, kind="stable").tolist():
-        a, b = int(i[k]), int(j[k])
+        a, b = il[k], jl[k]
         if not used[a] and not used[b]:
             used[a] = used[b] = True
             out.append((a, b))
@@ -406,30 +498,64 @@ def bridge(
             new_v.append(m)
             new_e += [(int(ends[a]), idx), (idx, int(ends[b]))]
 
-    # T-junctions: nearest vertex ahead of the ray, off the end's own tail. One batched ball
-    # query around the ray's midpoint, then the ray tests on all candidates at once.
+    # T-junctions: nearest vertex ahead of the ray, off the end's own tail. Candidates from a
+    # box around each end (or a batched ball query around the ray's midpoint), then the ray
+    # tests on all candidates at once.
     free = np.flatnonzero(~used & np.any(out != 0, axis=1))
     if len(free):
-        near = _vertex_tree(pwl).query_ball_point(pos[free] + 0.5 * reach * out[free], 0.5 * reach + tol)
-        owner = np.repeat(np.arange(len(free)), [len(x) for x in near])
-        q = np.fromiter((i for x in near for i in x), dtype=np.int64, count=len(owner))
+        owner, q = _ray_candidates(pwl, pos[free], out[free], reach, tol)
         if len(q):
             a = free[owner]
             d = v[q] - pos[a]
             s_ = np.einsum("ij,ij->i", d, out[a])
-            perp = np.linalg.norm(d - s_[:, None] * out[a], axis=1)
+            perp = _row_norms(d - s_[:, None] * out[a])
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
             ok &= ~np.any(tails[a] == q[:, None], axis=1)  # off the end's own tail
             if ok.any():
-                a, q, dist = a[ok], q[ok], np.linalg.norm(d[ok], axis=1)
+                a, q, dist = a[ok], q[ok], _row_norms(d[ok])
                 order = np.lexsort((dist, a))  # per end, nearest first
                 a, q = a[order], q[order]
                 first = np.concatenate([[True], a[1:] != a[:-1]])
                 new_e += [(int(ends[x]), int(y)) for x, y in zip(a[first].tolist(), q[first].tolist())]
     if not new_e:
         return pwl
-    verts = np.concatenate([v, np.asarray(new_v).reshape(-1, 3)])
-    return PWL(verts, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
+    edges = _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)]))
+    if not new_v:
+        return _graph(v, edges)
+    extra = np.asarray(new_v).reshape(-1, 3)
+    verts = np.concatenate([v, extra])
+    # Meeting points of rays from finite points are finite but for float overflow; PWL
+    # validates (and raises) in that case as it always did.
+    return _graph(verts, edges) if np.isfinite(extra).all() else PWL(verts, edges)
+
+
+def _ray_candidates(pwl: PWL, p: np.ndarray, o: np.ndarray, reach: float,
+                    tol: float) -> Tuple[np.ndarray, np.ndarray]:
+    """Pairs (k, q), k by k and q increasing, of the vertices q that may lie at most ``tol``
+    from the ray ``p[k] + s o[k]``, ``0 < s <= reach`` (``o`` unit): all that do, and more.
+
+    Every vertex within ``0.5 reach + tol`` of the ray's midpoint, from the KD-tree; or, for
+    the usual unit tangents and sane distances, every vertex in the box of half-width
+    ``(reach + tol) (1 + 1e-6)`` around ``p[k]``: a vertex at ``s <= reach`` within ``tol``
+    of the ray is within ``sqrt(reach^2 + tol^2)`` of ``p[k]``, well inside both (the
+    margins dwarf rounding). Either way the callers' ray tests keep exactly the vertices that
+    pass them, in this order; the box needs no tree of the whole graph.
+    """
+    v = pwl.vertices
+    unit = bool(np.all(np.abs(np.add.reduce(o * o, axis=1) - 1.0) < 1e-9))
+    if unit and np.isfinite(reach) and np.isfinite(tol) and reach > 0 and tol >= 0:
+        half = (reach + tol) * (1.0 + 1e-6)
+        dx = v[:, 0] - p[:, 0:1]  # (k, V): the vertices' x offsets from each end
+        k, q = np.nonzero((dx <= half) & (dx >= -half))  # row by row, q increasing
+        if len(q):
+            d = np.abs(v[q, 1:] - p[k, 1:])
+            box = (d[:, 0] <= half) & (d[:, 1] <= half)
+            k, q = k[box], q[box]
+        return k, q
+    near = _vertex_tree(pwl).query_ball_point(p + 0.5 * reach * o, 0.5 * reach + tol)
+    k = np.repeat(np.arange(len(p)), [len(x) for x in near])
+    q = np.fromiter((i for x in near for i in x), dtype=np.int64, count=len(k))
+    return k, q
 
 
 def close_ends(
@@ -465,7 +591,7 @@ def close_ends(
             keep = ~np.any(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None], axis=1)
             pairs = pairs[keep].reshape(-1, 2)
             d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-            dist = np.linalg.norm(d, axis=1)
+            dist = _row_norms(d)
             t2 = d / np.maximum(dist, 1e-300)[:, None]
             score = np.einsum("ij,ij->i", out[pairs[:, 0]], t2) - np.einsum("ij,ij->i", out[pairs[:, 1]], t2)
             # Any two ends within delta_r; ends facing each other (the paper's tangent test)
@@ -500,7 +626,7 @@ def close_ends(
                 new_e.append((int(ends[a]), best))
     if not new_e:
         return pwl
-    return PWL(v, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
+    return _graph(v, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
 
 
 def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
@@ -559,6 +685,63 @@ def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.nd
     return label, n_paths, end_v, np.bincount(label, minlength=n_paths)
 
 
+def _junction_paths(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
+    """The paths of :func:`_path_summary` that run between junctions (both end vertices of
+    degree > 2; open, possibly from a junction back to itself), renumbered 0.. in their order
+    there (by smallest edge index): each edge's number (their count for the other edges) and
+    each path's end vertices (P, 2). Memoised.
+
+    On a graph refine tracks (simple) without the whole decomposition: pointer doubling on
+    the half-edges (as there) finds where each half-edge's path ends, without the minima;
+    an open path's two last half-edges name it.
+    """
+    def make() -> Tuple[np.ndarray, np.ndarray]:
+        deg = _degrees(pwl)
+        if not _tracked(pwl):
+            label, n_paths, end_v, _ = _path_summary(pwl)
+            e0, e1 = end_v[:, 0], end_v[:, 1]
+            cand = np.flatnonzero((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2))  # loops (-1) masked off
+            renum = np.full(n_paths, len(cand), dtype=np.int64)
+            renum[cand] = np.arange(len(cand))
+            return _frozen(renum[label]), _frozen(end_v[cand])
+        e = pwl.edges
+        m = len(e)
+        ends = e.ravel()  # slot 2k + s is end s of edge k
+        order = _slot_order(pwl)
+        start = np.cumsum(deg) - deg  # each vertex's first place in `order`
+        # Half-edge h = 2k + s runs along edge k from its end s, arriving through slot h ^ 1;
+        # at a degree-2 vertex it goes on along the half-edge leaving from the other slot,
+        # elsewhere it stops (points to itself), as in _path_summary.
+        first = start[np.flatnonzero(deg == 2)]
+        sa, sb = order[first], order[first + 1]
+        jump = np.arange(2 * m)
+        jump[sa ^ 1] = sb
+        jump[sb ^ 1] = sa
+        # After k doublings jump[h] is 2^k half-edges ahead or the last one; an open path has
+        # at most m edges, so 2^k >= m - 1 reaches every path's last half-edge.
+        for _ in range(int(m - 1).bit_length()):
+            jump = jump[jump]
+        far = ends[jump ^ 1]  # where each half-edge's path ends (on a closed loop: degree 2)
+        cand = np.flatnonzero((deg[far[0::2]] > 2) & (deg[far[1::2]] > 2))
+        if len(cand) == 0:
+            return _frozen(np.zeros(m, dtype=np.int64)), _frozen(np.zeros((0, 2), dtype=np.int64))
+        key = np.minimum(jump[2 * cand], jump[2 * cand + 1])  # one of its last half-edges: the path's name
+        o = np.argsort(key, kind="stable")
+        sk = key[o]
+        new = np.concatenate([[True], sk[1:] != sk[:-1]])
+        first_c = o[new]  # each path's first candidate edge (the smallest index), by key
+        rank = np.empty(len(first_c), dtype=np.int64)
+        rank[np.argsort(first_c)] = np.arange(len(first_c))  # paths by smallest edge index
+        label = np.full(m, len(first_c), dtype=np.int64)
+        label[cand[o]] = rank[np.cumsum(new) - 1]
+        fe = cand[first_c]
+        end_v = np.empty((len(first_c), 2), dtype=np.int64)
+        end_v[rank, 0] = far[2 * fe + 1]  # beyond the edge's end 0 ...
+        end_v[rank, 1] = far[2 * fe]  # ... and beyond its end 1
+        return _frozen(label), _frozen(end_v)
+    return _cached(pwl, "jpaths", make)
+
+
 def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False,
                  isolated: bool = True) -> PWL:
     """Paper step 2: remove paths from a degree-1 vertex to a vertex of degree != 2 (through
@@ -570,6 +753,8 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     deg = _degrees(pwl)
     if pwl.num_edges == 0 or not np.any(deg == 1):
         return pwl  # no dangling vertex, no protruding path
+    if not brep and _tracked(pwl) and isinstance(n_p, (int, np.integer)) and 3 <= n_p <= 16:
+        return _remove_short_spurs(pwl, int(n_p), bool(isolated))
     label, n_paths, end_v, n_edges = _path_summary(pwl)
     open_ = end_v[:, 0] >= 0
     d0 = np.where(open_, deg[np.maximum(end_v[:, 0], 0)], 2)
@@ -583,37 +768,68 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     return _compact(pwl.vertices, pwl.edges[~drop_path[label]])
 
 
+def _remove_short_spurs(pwl: PWL, n_p: int, isolated: bool) -> PWL:
+    """:func:`remove_spurs` without ``brep`` on a graph refine tracks (a simple graph: see
+    :func:`_tracked`), by walks instead of the whole path decomposition.
+
+    A protruding path has fewer than ``n_p`` vertices exactly when the walk of
+    :func:`_chain_back` from its degree-1 end reaches a vertex of degree != 2 within
+    ``n_p - 2`` edges (in a simple graph such a walk never stops early or turns back), and
+    that vertex is the path's other end: a junction (degree > 2) or, for an isolated path,
+    another degree-1 vertex. The edges dropped are the ones those walks crossed, which are
+    the edges of the paths :func:`remove_spurs` drops.
+    """
+    deg = _degrees(pwl)
+    ends, reached, tails = _walks(pwl, n_p - 2)
+    d = deg[reached]
+    drop = (d > 2) | (d == 1) if isolated else d > 2
+    if not drop.any():
+        return pwl
+    rows = tails[drop]
+    x, y = rows[:, :-1].ravel(), rows[:, 1:].ravel()
+    step = y >= 0  # the walks' moves x -> y, each along an edge
+    x, y = x[step], y[step]
+    # The edges are sorted (min, max) rows (see _tracked): find the moves' among their keys.
+    e, n = pwl.edges, pwl.num_vertices
+    keep = np.ones(len(e), dtype=bool)
+    keep[np.searchsorted(e[:, 0] * n + e[:, 1], np.minimum(x, y) * n + np.maximum(x, y))] = False
+    return _compact(pwl.vertices, e[keep])
+
+
 def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta_p"]) -> PWL:
     """Paper step 3: of several paths joining the same two endpoints (degree > 2) whose
     symmetric mean vertex distance is below ``delta_p * l``, keep the shortest. A path from
     a junction back to itself that stays within ``delta_p * l`` of it is removed as well."""
+    lim = delta_p * cube_size(resolution)
+    if _memo(pwl).get(("merge_fixed", lim)):
+        return pwl  # this step's own output, known to be its fixed point (see below)
     deg = _degrees(pwl)
     if pwl.num_edges == 0 or not (deg > 2).any():
         return pwl  # multi-paths need junctions
-    label, n_paths, end_v, _ = _path_summary(pwl)
-    v = pwl.vertices
-    lim = delta_p * cube_size(resolution)
-    e0, e1 = end_v[:, 0], end_v[:, 1]
-    cand = np.flatnonzero((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2))  # loops (-1) masked off
-    if len(cand) == 0:
+    # The candidates: paths between junctions (the same order as by _path_summary); label
+    # n_paths marks the other edges.
+    label, end_v = _junction_paths(pwl)
+    n_paths = len(end_v)
+    if n_paths == 0:
         return pwl
-    lo, hi = np.minimum(e0[cand], e1[cand]), np.maximum(e0[cand], e1[cand])
+    v = pwl.vertices
+    lo, hi = np.minimum(end_v[:, 0], end_v[:, 1]), np.maximum(end_v[:, 0], end_v[:, 1])
     inv, counts = _group(lo * (int(pwl.num_vertices) + 1) + hi)  # 1-D keys: fast grouping
     is_loop = lo == hi
     grouped = (counts[inv] > 1) & ~is_loop
-    loops, multi = cand[is_loop], cand[grouped]
+    loops, multi = np.flatnonzero(is_loop), np.flatnonzero(grouped)
     if len(loops) == 0 and len(multi) == 0:
         return pwl
     # The edges (increasing index), edge lengths and sorted vertex ids of just the paths
     # compared below, all at once rather than path by path.
-    need = np.zeros(n_paths, dtype=bool)
+    need = np.zeros(n_paths + 1, dtype=bool)
     need[loops] = True
     need[multi] = True
     e_need = np.flatnonzero(need[label])
     e_need = e_need[np.argsort(label[e_need], kind="stable")]  # by path, then edge index
     lab = label[e_need]
     ends = pwl.edges[e_need]
-    lengths_need = np.linalg.norm(v[ends[:, 1]] - v[ends[:, 0]], axis=1)  # as PWL.edge_lengths
+    lengths_need = _row_norms(v[ends[:, 1]] - v[ends[:, 0]])  # as PWL.edge_lengths
     n_v = int(pwl.num_vertices)
     vkey = _unique(np.repeat(lab, 2) * n_v + ends.ravel())
     vids = vkey % n_v
@@ -623,9 +839,9 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     length = {p: float(lengths_need[i:j].sum()) for p, i, j in zip(p_need, e_cut, e_cut[1:])}
     pts = {p: v[vids[i:j]] for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
 
-    drop = np.zeros(n_paths, dtype=bool)
+    drop = np.zeros(n_paths + 1, dtype=bool)
     for p in loops.tolist():
-        if np.max(np.linalg.norm(pts[p] - v[end_v[p, 0]], axis=1)) < lim:
+        if np.max(_row_norms(pts[p] - v[end_v[p, 0]])) < lim:
             drop[p] = True
     groups: Dict[int, List[int]] = {}
     for p, g in zip(multi.tolist(), inv[grouped].tolist()):
@@ -639,7 +855,16 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
                 kept.append(p)
     if not drop.any():
         return pwl
-    return _compact(v, pwl.edges[~drop[label]])
+    out = _compact(v, pwl.edges[~drop[label]])
+    # The dropped paths end at junctions; where each keeps degree > 2, the other paths stay
+    # as they were (same ends, edges and vertices in the same order), so a second pass finds
+    # the same groups less the dropped paths: the kept ones, which it keeps again (each was
+    # compared with the same shorter kept paths), and the same far loops. It would return
+    # its input, so refine's next round need not run it on this output.
+    hit = end_v[drop[:n_paths]].ravel()
+    if _tracked(pwl) and bool(np.all(deg[hit] - np.bincount(hit, minlength=len(deg))[hit] > 2)):
+        _memo(_track(out))[("merge_fixed", lim)] = True
+    return out
 
 
 def _closer_than(a: np.ndarray, b: np.ndarray, lim: float) -> bool:
@@ -775,14 +1000,14 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     changed = False
     for idx in clusters:
         centre = v[idx].mean(axis=0)
-        if np.max(np.linalg.norm(v[idx] - centre, axis=1)) > lim:
+        if np.max(_row_norms(v[idx] - centre)) > lim:
             continue
         rep[idx] = idx[0]
         v[idx[0]] = centre
         changed = True
     if not changed:
         return pwl
-    return _compact(v, _simple_edges(rep[e_all]))
+    return _compact(v, _simple_edges(rep[e_all]), validate=True)  # centroids: see PWL's checks
 
 
 # ---------------------------------------------------------------------- driver

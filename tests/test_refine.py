@@ -95,6 +95,28 @@ def test_every_step_accepts_any_simple_graph(g):
         assert out.num_vertices >= 0
 
 
+@given(random_graphs(), st.sampled_from([8, 32, 64]))
+@settings(max_examples=60)
+def test_steps_inside_refine_match_the_public_ones(g, r):
+    # Inside refine the steps see simple graphs with sorted edges and take shortcuts (walks
+    # for short spurs, junction paths for multi-paths, neighbour sums); they must give what
+    # the general code gives, bit for bit.
+    import sys
+
+    from nervecore.refine import trim_hooks
+
+    rm = sys.modules["nervecore.refine"]
+    g = clean(g, r)
+    steps = (collapse_small_cycles, trim_hooks, reconnect, bridge, close_ends, merge_multipaths,
+             lambda x, r: remove_spurs(x, r, brep=False, isolated=False), remove_spurs,
+             lambda x, r: remove_spurs(x, r, brep=True))
+    for step in steps:
+        tracked = rm._track(rm._graph(g.vertices, g.edges))
+        a, b = step(g, r), step(tracked, r)
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.edges, b.edges)
+        assert a.edges.dtype == b.edges.dtype == np.int64
+
+
 @pytest.mark.parametrize(
     "make",
     [
