@@ -6,9 +6,14 @@ cube towards the inside of the corner they make. Curves pinned to that vertex ti
 or bend (an arc) to pass through it. The point where the incident curves meet is better
 estimated from the vertices near it: the nearest ``SIDE_VERTICES`` interior vertices of each
 incident path give a line (through their mean, along their chord), and the point nearest to
-all those lines replaces the vertex for fitting. A pull towards the vertex keeps directions
-the lines leave open (two collinear paths through a T) at the vertex's coordinate, and a
-point that would move more than ``MAX_SHIFT`` cubes is not trusted (the vertex stays).
+all those lines, in the least-squares sense, replaces the vertex for fitting.
+
+Each line is weighted by the inverse of its expected squared error at the junction: a noise
+floor ``EPS`` plus its curvature error (a line through the first cubes of a small arc misses
+the arc's end), estimated from how far its vertices bow from their chord. The vertex itself
+enters as a prior of spread ``PRIOR``: directions the lines leave open (two collinear paths
+through a T), or that only curved sides see, keep the vertex's coordinate. A point more than
+``MAX_SHIFT`` cubes away is not trusted (the vertex stays).
 """
 
 from __future__ import annotations
@@ -17,13 +22,19 @@ from typing import List
 
 import numpy as np
 
-__all__ = ["junction_points", "junction_points_flat", "SIDE_VERTICES", "PULL", "MAX_SHIFT"]
+__all__ = ["junction_points", "junction_points_flat", "SIDE_VERTICES", "EPS", "CURVE", "PRIOR", "MAX_SHIFT"]
 
 #: interior vertices of each incident path used for its line, nearest to the junction first
 #: (4 cubes: long enough to average point noise, short enough for the curvature of a fillet)
 SIDE_VERTICES = 4
-#: weight of the pull towards the vertex, per incident line (each line has weight 1)
-PULL = 0.1
+#: error floor of a side's line at the junction (point noise left after averaging), in l
+EPS = 0.1
+#: a curved side's line misses the junction by about this many times its vertices' largest
+#: offset from their chord (for an arc through vertices 1..4 cubes away: 2/R against 1.125/R)
+CURVE = 1.8
+#: how far the vertex itself may lie from the meeting point, in l (a cube point's offset
+#: towards the inside of its curves: up to about half a cube)
+PRIOR = 0.3
 #: largest move of a junction, in units of l (a junction stays near its cube)
 MAX_SHIFT = 1.0
 
@@ -70,10 +81,17 @@ def junction_points_flat(v: np.ndarray, deg: np.ndarray, idx: np.ndarray, starts
     mean, junction = mean[ok], junction[ok]
     if len(junction) < 2:
         return out
-    # side line: (I - d d^T) x = (I - d d^T) mean; per junction, sum over its sides
+    # Each side's weight: the inverse of its line's squared error at the junction, a noise
+    # floor plus the curvature error (for an arc ~CURVE times its vertices' largest offset
+    # from their chord), in units of l^2.
+    rel = side[ok] - side[ok][:, :1]
+    off = rel - np.einsum("ski,si->sk", rel, d)[:, :, None] * d[:, None, :]
+    dev2 = np.einsum("ski,ski->sk", off, off).max(axis=1) / (l * l)
+    wt = 1.0 / (EPS * EPS + CURVE * CURVE * dev2)
+    # side line: w (I - d d^T) x = w (I - d d^T) mean; per junction, sum over its sides
     dm = np.einsum("si,si->s", d, mean)
     terms = np.concatenate([d[:, [0, 1, 2, 0, 0, 1]] * d[:, [0, 1, 2, 1, 2, 2]],
-                            mean - d * dm[:, None]], axis=1)  # (S, 9)
+                            mean - d * dm[:, None], np.ones((len(d), 1))], axis=1) * wt[:, None]  # (S, 10)
     order = np.argsort(junction, kind="stable")
     js = junction[order]
     head = np.flatnonzero(np.concatenate([[True], js[1:] != js[:-1]]))
@@ -84,16 +102,17 @@ def junction_points_flat(v: np.ndarray, deg: np.ndarray, idx: np.ndarray, starts
     if not take.any():
         return out
     sums = np.add.reduceat(terms[order], head, axis=0)[take]
-    js, lines = js[head][take], lines[take]
+    js = js[head][take]
     x0 = v[js]
-    # A = (lines + pull) I - sum d d^T (symmetric), b = sum (mean - d (d.mean)) + pull x0
-    diag = (1.0 + PULL) * lines
+    # A = (sum w + prior) I - sum w d d^T (symmetric), b = sum w (mean - d (d.mean)) + prior x0
+    prior = 1.0 / (PRIOR * PRIOR)
+    diag = sums[:, 9] + prior
     a00, a11, a22 = diag - sums[:, 0], diag - sums[:, 1], diag - sums[:, 2]
     a01, a02, a12 = -sums[:, 3], -sums[:, 4], -sums[:, 5]
-    b = sums[:, 6:9] + (PULL * lines)[:, None] * x0
+    b = sums[:, 6:9] + prior * x0
     c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
     c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02  # > 0: A is positive definite (pull > 0)
+    det = a00 * c00 + a01 * c01 + a02 * c02  # > 0: A is positive definite (prior > 0)
     x = np.stack([c00 * b[:, 0] + c01 * b[:, 1] + c02 * b[:, 2],
                   c01 * b[:, 0] + c11 * b[:, 1] + c12 * b[:, 2],
                   c02 * b[:, 0] + c12 * b[:, 1] + c22 * b[:, 2]], axis=1) / det[:, None]

@@ -20,8 +20,8 @@ each a function of its own, in rounds until a round changes nothing:
 7. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
    endpoints closer than ``delta_p`` keep the shortest.
 
-After the rounds, with ``brep=True`` the long protruding paths still ending free are removed,
-once (the paper's B-Rep option). All distances are options in units of the cube edge
+After the rounds, with ``brep=True`` the protruding paths still ending free are removed, once
+(the paper's B-Rep option), up to ``protrusion_max`` vertices long. All distances are options in units of the cube edge
 ``l = 2 / resolution`` (see :data:`DEFAULTS`).
 
 Termination: every step is a single pass over finite arrays (the walks in ``_chain_back``
@@ -61,6 +61,12 @@ DEFAULTS: Dict[str, float] = {
     "n_p": 5,  # protruding paths with fewer vertices are removed (paper: 5)
     "delta_p": 2.0,  # multi-path distance (paper: 2l)
     "brep": True,  # remove long protruding paths too (the paper's experiments)
+    # brep: protruding paths still ending free after the repairs are removed when they have
+    # fewer vertices than this (twice n_p: spurs and stray branches). A longer one is taken
+    # for a real curve whose far junction the grid lost (a few dropped cubes the repairs
+    # could not bridge): removing it loses more curve than keeping a stray costs. inf gives
+    # the paper's rule (every protruding path).
+    "protrusion_max": 10,
     # Tangent of a dangling end: the chord over its last `tangent_steps` edges (3 edges
     # ~ 3l average out a cube point's position noise yet stay local).
     "tangent_steps": 3,
@@ -743,10 +749,11 @@ def _junction_paths(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
 
 
 def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bool = False,
-                 isolated: bool = True) -> PWL:
+                 isolated: bool = True, brep_max: float = np.inf) -> PWL:
     """Paper step 2: remove paths from a degree-1 vertex to a vertex of degree != 2 (through
-    degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` every path from a
-    degree-1 vertex to a junction (degree > 2). Isolated open paths with at least ``n_p``
+    degree-2 vertices) with fewer than ``n_p`` vertices; with ``brep`` also the longer paths
+    from a degree-1 vertex to a junction (degree > 2) with fewer than ``brep_max`` vertices
+    (default: all of them, the paper's B-Rep rule). Isolated open paths with at least ``n_p``
     vertices are kept either way (a curve whose ends were lost is still a curve); shorter
     isolated paths only with ``isolated`` (refine keeps them until the gap closure had its
     chance: a piece between two gaps is a curve's middle)."""
@@ -762,7 +769,8 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     dangling = open_ & ((d0 == 1) | (d1 == 1))
     short = n_edges + 1 < n_p
     junction = np.maximum(d0, d1) > 2
-    drop_path = dangling & ((short & (junction | bool(isolated))) | (bool(brep) & junction))
+    protruding = bool(brep) & junction & (n_edges + 1 < brep_max)
+    drop_path = dangling & ((short & (junction | bool(isolated))) | protruding)
     if not drop_path.any():
         return pwl
     return _compact(pwl.vertices, pwl.edges[~drop_path[label]])
@@ -1060,7 +1068,7 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     if o["brep"]:
         # Long protruding paths go once, after the repairs: removing two at one junction can
         # leave a new free end there, and peeling again would eat the real curve behind it.
-        h = remove_spurs(g, r, o["n_p"], brep=True)
+        h = remove_spurs(g, r, o["n_p"], brep=True, brep_max=o["protrusion_max"])
         if h is not g:
             g = merge_multipaths(_track(h), r, o["delta_p"])
     return _untrack(g)

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from nervecore import PWL, extract_curves
 from nervecore.fitting import FIT_DEFAULTS, fit_path
-from nervecore.meeting_points import MAX_SHIFT, PULL, SIDE_VERTICES, junction_points
+from nervecore.meeting_points import CURVE, EPS, MAX_SHIFT, PRIOR, SIDE_VERTICES, junction_points
 
 from .test_refine import L, R, random_graphs
 
@@ -139,10 +139,13 @@ def _reference_points(g: PWL) -> np.ndarray:
                 continue
             d = d / np.linalg.norm(d)
             P = np.eye(3) - np.outer(d, d)
-            A, b, n = A + P, b + P @ s.mean(axis=0), n + 1
+            bow = max(np.linalg.norm(P @ (p - s[0])) for p in s) / L  # offsets from the chord
+            w = 1.0 / (EPS**2 + (CURVE * bow) ** 2)
+            A, b, n = A + w * P, b + w * P @ s.mean(axis=0), n + 1
         if n < 2:
             continue
-        x = np.linalg.solve(A + PULL * n * np.eye(3), b + PULL * n * g.vertices[j])
+        prior = 1.0 / PRIOR**2
+        x = np.linalg.solve(A + prior * np.eye(3), b + prior * g.vertices[j])
         shift = np.linalg.norm(x - g.vertices[j])
         if 1e-6 * L < shift <= MAX_SHIFT * L:
             out[j] = x
@@ -161,3 +164,25 @@ def test_vectorised_meeting_points_match_the_plain_loop(g):
     for j in np.flatnonzero(moved_ref != moved_got):
         shift = np.linalg.norm((got if moved_got[j] else ref)[j] - g.vertices[j])
         assert abs(shift - MAX_SHIFT * L) < 1e-9 or shift < 1e-5 * L
+
+
+def test_curved_sides_barely_move_a_junction():
+    # two small arcs (radius 2.5 l) and a line leaving an exact junction: the arcs' chord
+    # lines miss it by most of a cube; weighted by their bow, the junction stays put
+    meet = np.array([0.1, -0.2, 0.3])
+    verts, edges = [meet], []
+    for ang, radius in ((0.0, 2.5), (1.9, 2.5), (4.0, np.inf)):
+        t = np.arange(1, 9) / radius
+        a = np.array([np.cos(ang), np.sin(ang), 0.0])
+        b = np.array([-np.sin(ang), np.cos(ang), 0.0])
+        if np.isinf(radius):
+            arc = meet + np.arange(1, 9)[:, None] * L * a
+        else:
+            arc = meet + radius * L * (np.sin(t)[:, None] * a + (1 - np.cos(t))[:, None] * b)
+        prev = 0
+        for p in arc:
+            verts.append(p)
+            edges.append((prev, len(verts) - 1))
+            prev = len(verts) - 1
+    g = PWL(np.array(verts), np.array(edges))
+    assert np.linalg.norm(_moved(g)[0] - meet) < 0.25 * L  # unweighted: over a cube away

@@ -203,6 +203,26 @@ def test_brep_removes_long_protruding_paths_but_keeps_lone_curves():
     assert refine(lone, R).num_edges == lone.num_edges  # an isolated open curve stays
 
 
+def test_brep_keeps_protruding_paths_of_protrusion_max_vertices_or_more():
+    # a closed square and one path sticking out of a side's middle, its far end free
+    c = [[0, 0, 0], [0.6, 0, 0], [0.6, 0.6, 0], [0, 0.6, 0]]
+    sides = [line_pts(c[i], c[(i + 1) % 4])[:-1] for i in range(4)]
+    loop = np.concatenate(sides)
+    mid = len(sides[0]) // 2
+    for k, kept in ((7, False), (DEFAULTS["protrusion_max"] - 1, False), (DEFAULTS["protrusion_max"], True), (16, True)):
+        stick = loop[mid] + np.arange(1, k)[:, None] * np.array([0, -L, 0])  # k vertices with loop[mid]
+        v = np.concatenate([loop, stick])
+        e = np.concatenate([chain(loop, closed=True)[1], [[mid, len(loop)]], chain(stick, offset=len(loop))[1]])
+        g = PWL(v, e)
+        out = refine(g, R)
+        assert (out.num_edges == g.num_edges) == kept, k
+        assert out.num_edges >= len(loop)  # the square always stays
+        # the paper's rule: every protruding path goes
+        assert refine(g, R, protrusion_max=np.inf).num_edges == len(loop)
+        assert remove_spurs(g, R, brep=True, brep_max=k + 1).num_edges == len(loop)
+        assert remove_spurs(g, R, brep=True, brep_max=k).num_edges == g.num_edges
+
+
 def test_multipaths_keep_the_shortest_close_path():
     a, b = np.array([0.0, 0, 0]), np.array([0.3, 0, 0])
     straight = line_pts(a, b)
