@@ -120,12 +120,12 @@ def _group(a: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """``np.unique(a, return_inverse=True, return_counts=True)[1:]`` of a 1-D integer array."""
     if len(a) == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    order = np.argsort(a, kind="stable")
+    order = a.argsort(kind="stable")
     s = a[order]
     new = np.concatenate([[True], s[1:] != s[:-1]])
     inv = np.empty(len(a), dtype=np.int64)
-    inv[order] = np.cumsum(new) - 1
-    return inv, np.diff(np.flatnonzero(np.concatenate([new, [True]])))
+    inv[order] = new.cumsum() - 1
+    return inv, np.diff(np.concatenate([new, [True]]).nonzero()[0])
 
 
 def _simple_edges(edges: np.ndarray) -> np.ndarray:
@@ -151,7 +151,7 @@ def _compact(vertices: np.ndarray, edges: np.ndarray, validate: bool = False) ->
     valid graph unless ``validate`` (then the graph is built by ``PWL``, which checks them)."""
     keep = np.zeros(len(vertices), dtype=bool)
     keep[edges.ravel()] = True
-    new = np.cumsum(keep) - 1
+    new = keep.cumsum() - 1
     make = PWL if validate else _graph
     return make(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
 
@@ -213,7 +213,7 @@ def _degrees(pwl: PWL) -> np.ndarray:
 
 def _slot_order(pwl: PWL) -> np.ndarray:
     """The edge-end slots (slot 2k + s: end s of edge k) sorted by vertex, stable; memoised."""
-    return _cached(pwl, "slots", lambda: _frozen(np.argsort(pwl.edges.ravel(), kind="stable")))
+    return _cached(pwl, "slots", lambda: _frozen(pwl.edges.ravel().argsort(kind="stable")))
 
 
 def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
@@ -223,7 +223,7 @@ def _adjacency_of(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
     value, so the order within a list does not matter."""
     def make() -> Tuple[np.ndarray, np.ndarray]:
         deg = _degrees(pwl)
-        ptr = np.concatenate([[0], np.cumsum(deg)])
+        ptr = np.concatenate([[0], deg.cumsum()])
         return _frozen(ptr), _frozen(pwl.edges.ravel()[_slot_order(pwl) ^ 1])
     return _cached(pwl, "adj", make)
 
@@ -293,7 +293,7 @@ def _chain_back_simple(ends: np.ndarray, nsum: np.ndarray, deg: np.ndarray,
         return ends.copy(), tails
     prev, cur = ends.copy(), nsum[ends]  # the first move: to the end's only neighbour
     tails[:, 1] = cur
-    live = np.flatnonzero(deg[cur] == 2)
+    live = (deg[cur] == 2).nonzero()[0]
     for s in range(2, steps + 1):
         if len(live) == 0:
             break
@@ -317,7 +317,7 @@ def _walks(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     reached and its tail; memoised (shared by the tangents and the spur test)."""
     def make() -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         deg = _degrees(pwl)
-        ends = _frozen(np.flatnonzero(deg == 1))
+        ends = _frozen((deg == 1).nonzero()[0])
         if len(ends) == 0:
             return ends, ends, _frozen(np.zeros((0, max(steps, 0) + 1), dtype=np.int64))
         if _tracked(pwl):
@@ -349,12 +349,12 @@ def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -
         # Sort along a fixed oblique direction; coincident vertices have (nearly) equal keys,
         # so checking sorted neighbours finds them without a KD-tree (several times faster).
         tol = merge_tol * cube_size(resolution)
-        order = np.argsort(v @ _OBLIQUE, kind="stable")
+        order = (v @ _OBLIQUE).argsort(kind="stable")
         w = v[order]
         same = _row_norms(np.diff(w, axis=0)) <= tol
         if same.any():
-            cluster = np.concatenate([[0], np.cumsum(~same)])  # runs of linked neighbours
-            head = np.flatnonzero(np.concatenate([[True], ~same]))
+            cluster = np.concatenate([[0], (~same).cumsum()])  # runs of linked neighbours
+            head = np.concatenate([[True], ~same]).nonzero()[0]
             rep = np.empty(len(v), dtype=np.int64)
             rep[order] = order[head[cluster]]
             e = rep[e]
@@ -371,7 +371,7 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
     costs at most one cube of curve.
     """
     deg = _degrees(pwl)
-    ends = np.flatnonzero(deg == 1)
+    ends = (deg == 1).nonzero()[0]
     if len(ends) == 0:
         return pwl
     if _tracked(pwl):  # simple: an end's neighbour u, and u's other neighbour w, from sums
@@ -442,7 +442,7 @@ def _greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> Lis
     used = [False] * n  # lists: element access is several times cheaper than an array's
     il, jl = i.tolist(), j.tolist()
     out = []
-    for k in np.argsort(cost, kind="stable").tolist():
+    for k in cost.argsort(kind="stable").tolist():
         a, b = il[k], jl[k]
         if not used[a] and not used[b]:
             used[a] = used[b] = True
@@ -507,7 +507,7 @@ def bridge(
     # T-junctions: nearest vertex ahead of the ray, off the end's own tail. Candidates from a
     # box around each end (or a batched ball query around the ray's midpoint), then the ray
     # tests on all candidates at once.
-    free = np.flatnonzero(~used & np.any(out != 0, axis=1))
+    free = (~used & (out != 0).any(axis=1)).nonzero()[0]
     if len(free):
         owner, q = _ray_candidates(pwl, pos[free], out[free], reach, tol)
         if len(q):
@@ -516,7 +516,7 @@ def bridge(
             s_ = np.einsum("ij,ij->i", d, out[a])
             perp = _row_norms(d - s_[:, None] * out[a])
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
-            ok &= ~np.any(tails[a] == q[:, None], axis=1)  # off the end's own tail
+            ok &= ~(tails[a] == q[:, None]).any(axis=1)  # off the end's own tail
             if ok.any():
                 a, q, dist = a[ok], q[ok], _row_norms(d[ok])
                 order = np.lexsort((dist, a))  # per end, nearest first
@@ -594,7 +594,7 @@ def close_ends(
     if len(ends) >= 2:
         pairs = _end_pairs(pwl, ends, 2.0 * reach)
         if len(pairs):
-            keep = ~np.any(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None], axis=1)
+            keep = ~(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None]).any(axis=1)
             pairs = pairs[keep].reshape(-1, 2)
             d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
             dist = _row_norms(d)
@@ -607,7 +607,7 @@ def close_ends(
             for a, b in _greedy_pairs(pairs[:, 0], pairs[:, 1], dist, len(ends)):
                 used[a] = used[b] = True
                 new_e.append((int(ends[a]), int(ends[b])))
-    rest = np.flatnonzero(~used)
+    rest = (~used).nonzero()[0]
     if len(rest):
         tree = _vertex_tree(pwl)
         for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
@@ -653,13 +653,13 @@ def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.nd
     deg = _degrees(pwl)
     ends = e.ravel()  # slot 2k + s is end s of edge k
     order = _slot_order(pwl)
-    start = np.cumsum(deg) - deg  # each vertex's first place in `order`
+    start = deg.cumsum() - deg  # each vertex's first place in `order`
     # Half-edge h = 2k + s runs along edge k from its end s to its end 1 - s, arriving
     # through slot h ^ 1. At a degree-2 vertex it goes on along the half-edge leaving from
     # the vertex's other slot; elsewhere it stops (points to itself). A path is the union of
     # the forward orbits of its edges' two half-edges (a loop: the whole cycle either way).
     h = np.arange(2 * m)
-    first = start[np.flatnonzero(deg == 2)]
+    first = start[(deg == 2).nonzero()[0]]
     sa, sb = order[first], order[first + 1]
     jump = h.copy()
     jump[sa ^ 1] = sb
@@ -675,15 +675,15 @@ def _path_summary_uncached(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.nd
             break
         low, jump = nxt, jump[jump]
     low = np.minimum(low[0::2], low[1::2])  # smallest edge index of each edge's path
-    rank = np.cumsum(low == h[:m])
+    rank = (low == h[:m]).cumsum()
     n_paths = int(rank[-1]) if m else 0
     label = rank[low] - 1
     # Path ends: edge ends at vertices of degree != 2, two per open path (none on a loop),
     # in slot order by vertex.
     inc_v = ends[order]
-    term = np.flatnonzero(deg[inc_v] != 2)
+    term = (deg[inc_v] != 2).nonzero()[0]
     t_lab, t_v = label[order[term] >> 1], inc_v[term]
-    o = np.argsort(t_lab, kind="stable")
+    o = t_lab.argsort(kind="stable")
     t_lab, t_v = t_lab[o], t_v[o]
     end_v = np.full((n_paths, 2), -1, dtype=np.int64)
     end_v[t_lab[0::2], 0] = t_v[0::2]
@@ -706,7 +706,7 @@ def _junction_paths(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
         if not _tracked(pwl):
             label, n_paths, end_v, _ = _path_summary(pwl)
             e0, e1 = end_v[:, 0], end_v[:, 1]
-            cand = np.flatnonzero((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2))  # loops (-1) masked off
+            cand = ((e0 >= 0) & (deg[e0] > 2) & (deg[e1] > 2)).nonzero()[0]  # loops (-1) masked off
             renum = np.full(n_paths, len(cand), dtype=np.int64)
             renum[cand] = np.arange(len(cand))
             return _frozen(renum[label]), _frozen(end_v[cand])
@@ -714,11 +714,11 @@ def _junction_paths(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
         m = len(e)
         ends = e.ravel()  # slot 2k + s is end s of edge k
         order = _slot_order(pwl)
-        start = np.cumsum(deg) - deg  # each vertex's first place in `order`
+        start = deg.cumsum() - deg  # each vertex's first place in `order`
         # Half-edge h = 2k + s runs along edge k from its end s, arriving through slot h ^ 1;
         # at a degree-2 vertex it goes on along the half-edge leaving from the other slot,
         # elsewhere it stops (points to itself), as in _path_summary.
-        first = start[np.flatnonzero(deg == 2)]
+        first = start[(deg == 2).nonzero()[0]]
         sa, sb = order[first], order[first + 1]
         jump = np.arange(2 * m)
         jump[sa ^ 1] = sb
@@ -728,18 +728,18 @@ def _junction_paths(pwl: PWL) -> Tuple[np.ndarray, np.ndarray]:
         for _ in range(int(m - 1).bit_length()):
             jump = jump[jump]
         far = ends[jump ^ 1]  # where each half-edge's path ends (on a closed loop: degree 2)
-        cand = np.flatnonzero((deg[far[0::2]] > 2) & (deg[far[1::2]] > 2))
+        cand = ((deg[far[0::2]] > 2) & (deg[far[1::2]] > 2)).nonzero()[0]
         if len(cand) == 0:
             return _frozen(np.zeros(m, dtype=np.int64)), _frozen(np.zeros((0, 2), dtype=np.int64))
         key = np.minimum(jump[2 * cand], jump[2 * cand + 1])  # one of its last half-edges: the path's name
-        o = np.argsort(key, kind="stable")
+        o = key.argsort(kind="stable")
         sk = key[o]
         new = np.concatenate([[True], sk[1:] != sk[:-1]])
         first_c = o[new]  # each path's first candidate edge (the smallest index), by key
         rank = np.empty(len(first_c), dtype=np.int64)
-        rank[np.argsort(first_c)] = np.arange(len(first_c))  # paths by smallest edge index
+        rank[first_c.argsort()] = np.arange(len(first_c))  # paths by smallest edge index
         label = np.full(m, len(first_c), dtype=np.int64)
-        label[cand[o]] = rank[np.cumsum(new) - 1]
+        label[cand[o]] = rank[new.cumsum() - 1]
         fe = cand[first_c]
         end_v = np.empty((len(first_c), 2), dtype=np.int64)
         end_v[rank, 0] = far[2 * fe + 1]  # beyond the edge's end 0 ...
@@ -758,7 +758,7 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     isolated paths only with ``isolated`` (refine keeps them until the gap closure had its
     chance: a piece between two gaps is a curve's middle)."""
     deg = _degrees(pwl)
-    if pwl.num_edges == 0 or not np.any(deg == 1):
+    if pwl.num_edges == 0 or not (deg == 1).any():
         return pwl  # no dangling vertex, no protruding path
     if not brep and _tracked(pwl) and isinstance(n_p, (int, np.integer)) and 3 <= n_p <= 16:
         return _remove_short_spurs(pwl, int(n_p), bool(isolated))
@@ -800,7 +800,7 @@ def _remove_short_spurs(pwl: PWL, n_p: int, isolated: bool) -> PWL:
     # The edges are sorted (min, max) rows (see _tracked): find the moves' among their keys.
     e, n = pwl.edges, pwl.num_vertices
     keep = np.ones(len(e), dtype=bool)
-    keep[np.searchsorted(e[:, 0] * n + e[:, 1], np.minimum(x, y) * n + np.maximum(x, y))] = False
+    keep[(e[:, 0] * n + e[:, 1]).searchsorted(np.minimum(x, y) * n + np.maximum(x, y))] = False
     return _compact(pwl.vertices, e[keep])
 
 
@@ -825,7 +825,7 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     inv, counts = _group(lo * (int(pwl.num_vertices) + 1) + hi)  # 1-D keys: fast grouping
     is_loop = lo == hi
     grouped = (counts[inv] > 1) & ~is_loop
-    loops, multi = np.flatnonzero(is_loop), np.flatnonzero(grouped)
+    loops, multi = is_loop.nonzero()[0], grouped.nonzero()[0]
     if len(loops) == 0 and len(multi) == 0:
         return pwl
     # The edges (increasing index), edge lengths and sorted vertex ids of just the paths
@@ -833,17 +833,17 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     need = np.zeros(n_paths + 1, dtype=bool)
     need[loops] = True
     need[multi] = True
-    e_need = np.flatnonzero(need[label])
-    e_need = e_need[np.argsort(label[e_need], kind="stable")]  # by path, then edge index
+    e_need = need[label].nonzero()[0]
+    e_need = e_need[label[e_need].argsort(kind="stable")]  # by path, then edge index
     lab = label[e_need]
     ends = pwl.edges[e_need]
     lengths_need = _row_norms(v[ends[:, 1]] - v[ends[:, 0]])  # as PWL.edge_lengths
     n_v = int(pwl.num_vertices)
     vkey = _unique(np.repeat(lab, 2) * n_v + ends.ravel())
     vids = vkey % n_v
-    p_need = np.flatnonzero(need).tolist()
-    e_cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
-    v_cut = np.concatenate([[0], np.flatnonzero(np.diff(vkey // n_v)) + 1, [len(vkey)]]).tolist()
+    p_need = need.nonzero()[0].tolist()
+    e_cut = np.concatenate([[0], np.diff(lab).nonzero()[0] + 1, [len(lab)]]).tolist()
+    v_cut = np.concatenate([[0], np.diff(vkey // n_v).nonzero()[0] + 1, [len(vkey)]]).tolist()
     length = {p: float(lengths_need[i:j].sum()) for p, i, j in zip(p_need, e_cut, e_cut[1:])}
     pts = {p: v[vids[i:j]] for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
 
@@ -939,8 +939,8 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     # Neighbour lists (their order does not matter here: only which pairs exist).
     flat = e.ravel()
     deg = np.bincount(flat, minlength=n)
-    ptr = np.cumsum(deg) - deg
-    nbr = flat[np.argsort(flat, kind="stable") ^ 1]
+    ptr = deg.cumsum() - deg
+    nbr = flat[flat.argsort(kind="stable") ^ 1]
     u, w = e[:, 0], e[:, 1]
     pairs = deg[u] * deg[w]
     total = int(pairs.sum())
@@ -951,7 +951,7 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
         a3 = a2 @ a
         return (np.asarray(a2[u, w]).ravel() > 0) | (np.asarray(a3[u, w]).ravel() - (deg[u] + deg[w] - 1) > 0)
     eid = np.repeat(np.arange(len(e)), pairs)
-    k = np.arange(total) - np.repeat(np.cumsum(pairs) - pairs, pairs)
+    k = np.arange(total) - np.repeat(pairs.cumsum() - pairs, pairs)
     cw = deg[w][eid]
     kx, ky = np.divmod(k, cw)
     x = nbr[ptr[u][eid] + kx]
@@ -960,7 +960,7 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     tri = valid & (x == y)
     keys = np.sort(np.minimum(u, w) * n + np.maximum(u, w))
     q = np.minimum(x, y) * n + np.maximum(x, y)
-    pos = np.minimum(np.searchsorted(keys, q), max(len(keys) - 1, 0))  # searchsorted is >= 0
+    pos = np.minimum(keys.searchsorted(q), max(len(keys) - 1, 0))  # searchsorted is >= 0
     sq = valid & (x != y) & (keys[pos] == q)
     return np.bincount(eid[tri | sq], minlength=len(e)) > 0
 
@@ -997,10 +997,10 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     # are disjoint, so the order they are taken in does not matter).
     cu, cw = e[on, 0], e[on, 1]
     nodes = _unique(np.concatenate([cu, cw]))
-    lab = _components(len(nodes), np.searchsorted(nodes, cu), np.searchsorted(nodes, cw))
-    order = np.argsort(lab, kind="stable")
+    lab = _components(len(nodes), nodes.searchsorted(cu), nodes.searchsorted(cw))
+    order = lab.argsort(kind="stable")
     members, lab = nodes[order], lab[order]
-    cut = np.concatenate([[0], np.flatnonzero(np.diff(lab)) + 1, [len(lab)]]).tolist()
+    cut = np.concatenate([[0], np.diff(lab).nonzero()[0] + 1, [len(lab)]]).tolist()
     clusters = [members[i:j] for i, j in zip(cut, cut[1:])]
     v = pwl.vertices.copy()
     rep = np.arange(n)
