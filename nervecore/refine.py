@@ -611,25 +611,23 @@ def close_ends(
     if len(rest):
         tree = _vertex_tree(pwl)
         for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
-            own = set(tails[a].tolist())
-            best, best_d = -1, np.inf
-            for q in near:
-                if q in own:
-                    continue
-                d = v[q] - pos[a]
-                dist = float(np.sqrt(d @ d))
-                along = float(d @ out[a])
-                # Within delta_r: anything not back along its own curve (within 120 degrees of
-                # the tangent; an end on a lost corner continues sideways). Up to 2 delta_r:
-                # only straight ahead (within bridge_tol of the tangent ray), as for end pairs.
-                if dist < reach:
-                    ok = along > -0.5 * dist
-                else:
-                    ok = along > 0 and dist * dist - along * along <= tol * tol
-                if ok and dist < best_d:
-                    best, best_d = q, dist
-            if best >= 0:
-                new_e.append((int(ends[a]), best))
+            if not near:
+                continue
+            q = np.array(near, dtype=np.int64)
+            q = q[~(q[:, None] == tails[a]).any(axis=1)]  # off its own tail
+            if len(q) == 0:
+                continue
+            d = v[q] - pos[a]
+            dist = np.sqrt(np.add.reduce(d * d, axis=1))
+            along = d @ out[a]
+            # Within delta_r: anything not back along its own curve (within 120 degrees of
+            # the tangent; an end on a lost corner continues sideways). Up to 2 delta_r:
+            # only straight ahead (within bridge_tol of the tangent ray), as for end pairs.
+            ok = np.where(dist < reach, along > -0.5 * dist,
+                          (along > 0) & (dist * dist - along * along <= tol * tol))
+            if ok.any():
+                k = np.flatnonzero(ok)
+                new_e.append((int(ends[a]), int(q[k[dist[k].argmin()]])))  # nearest; ties: first
     if not new_e:
         return pwl
     return _graph(v, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
