@@ -39,6 +39,12 @@ class ChainFits:
         #: other per-chain results, keyed by what they depend on (e.g. a circle's centre)
         self.memo: Dict[tuple, object] = {}
 
+    def no_primitive(self, a: int, b: int) -> None:
+        """Record that pts[a..b] fit neither a line nor an arc (already tested by the caller
+        with the same single tests, so the memo answers as they would)."""
+        self._line[(a, b)] = False
+        self._arc[(a, b)] = None
+
     def line(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit the segment pts[a] -> pts[b]?"""
         key = (a, b)

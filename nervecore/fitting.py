@@ -351,8 +351,18 @@ def _segment_cuts(fits: ChainFits, o: dict, whole_tried: bool = False) -> Option
         _merge_neighbours(fits, cuts, kinds, only="arc")
     if "line" not in kinds and len(kinds) > 1:
         return None  # tangent-continuous arcs of different radii and no line: freeform
+    if _neighbouring_lines(kinds):
+        # Two neighbouring lines, not one primitive together: a freeform chain. (Exact early
+        # exit: the cut moves keep every line piece a line and never touch a cut between two
+        # lines, so the pieces would fail _smooth, open or closed, and give the B-spline.)
+        return None
     _move_tangent_cuts(fits, cuts, kinds)
     return cuts
+
+
+def _neighbouring_lines(kinds: List[str]) -> bool:
+    """Whether two consecutive pieces are both lines."""
+    return any(a == b == "line" for a, b in zip(kinds[:-1], kinds[1:]))
 
 
 def _merge_neighbours(fits: ChainFits, cuts: List[int], kinds: List[str], only: Optional[str] = None) -> None:
@@ -526,6 +536,8 @@ def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
     """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
     B-spline."""
     fits = _chain_fits(pts, o, l)
+    if whole_tried:  # _prim found no primitive: neither single test passes on the whole chain
+        fits.no_primitive(0, len(pts) - 1)
     cuts = _segment_cuts(fits, o, whole_tried)
     if cuts is not None:
         pieces = _pieces_from_cuts(fits, cuts, o)

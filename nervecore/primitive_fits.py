@@ -63,20 +63,31 @@ def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
     """The line test alone: every vertex within ``mx`` of the chord segment pts[0] -> pts[-1]
     and their RMS distance within ``tol`` (``_line_fit`` + ``_ok`` without the residuals;
     the segmentation runs it thousands of times per part)."""
-    if len(pts) <= _SMALL_LINE:
+    n = len(pts)
+    if n <= _SMALL_LINE:
         return _line_ok_floats(pts.tolist(), tol, mx)
-    a = pts[0]
-    d = pts[-1] - a
-    P = pts - a
-    L2 = d.dot(d)
+    # Most long ranges tested fail (probes past a line's end), nearly always with a vertex
+    # far off the chord near the quarter points: those three (with the chord's ends), in
+    # floats, settle most of them for a fraction of the array code's cost (one vertex beyond
+    # mx fails the test).
+    if not _line_ok_floats(pts[[0, n // 4, n // 2, (3 * n) // 4, n - 1]].tolist(), np.inf, mx):
+        return False
+    P = pts - pts[0]
+    d = P[-1]
+    L2 = float(d.dot(d))
     if L2 > 0:
         s = P.dot(d)
         s *= 1.0 / L2
         np.maximum(s, 0.0, out=s)
         np.minimum(s, 1.0, out=s)
-        P = P - np.multiply.outer(s, d)
-    r2 = np.einsum("ij,ij->i", P, P)
-    return bool(_MAX(r2) <= mx * mx and _SUM(r2) <= tol * tol * len(pts))
+        P -= np.multiply.outer(s, d)  # (d, P's last row, is read before the update)
+    np.multiply(P, P, out=P)
+    r2 = P.dot(_ONES3)
+    return bool(_MAX(r2) <= mx * mx and _SUM(r2) <= tol * tol * n)
+
+
+_ONES3 = np.ones(3)
+_ONES3.flags.writeable = False  # a constant: r2 = (P * P) @ 1 sums each row
 
 
 def _line_ok_floats(p: List[List[float]], tol: float, mx: float) -> bool:
@@ -98,6 +109,25 @@ def _line_ok_floats(p: List[List[float]], tol: float, mx: float) -> bool:
             return False
         total += r2
     return total <= tol * tol * len(p)
+
+
+def _chord_plane(P: np.ndarray, e1: Vec3) -> Tuple[Vec3, Vec3]:
+    """The plane through the chord (unit ``e1``) best fitting the vertex offsets ``P`` (from
+    the chord's start): its in-plane direction ``m`` across the chord and its ``normal``
+    (e1 x m), Python floats. ``m`` is the dominant direction of the offsets across the chord
+    (a 2x2 eigenproblem in closed form), whose gram matrix comes from the 3x3 scatter matrix
+    of the offsets (one array product, no per-vertex work)."""
+    u2, u3 = _perp_basis_floats(e1)
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = P.T.dot(P).tolist()
+    w2 = (s00 * u2[0] + s01 * u2[1] + s02 * u2[2], s01 * u2[0] + s11 * u2[1] + s12 * u2[2],
+          s02 * u2[0] + s12 * u2[1] + s22 * u2[2])
+    w3 = (s00 * u3[0] + s01 * u3[1] + s02 * u3[2], s01 * u3[0] + s11 * u3[1] + s12 * u3[2],
+          s02 * u3[0] + s12 * u3[1] + s22 * u3[2])
+    g22, g23, g33 = _dot3(u2, w2), _dot3(u3, w2), _dot3(u3, w3)  # of (y2, y3) = P (u2, u3)
+    phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
+    cp, sp = math.cos(phi), math.sin(phi)
+    m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
+    return m, _cross_floats(e1, m)  # (the normal = cp u3 - sp u2: out of the plane)
 
 
 def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
@@ -123,24 +153,18 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
         return None
     if L > 1e-9 * size:
         e1 = (c0 / L, c1 / L, c2 / L)
-        u2, u3 = _perp_basis_floats(e1)
-        # coordinates along the chord (x) and across it (y2, y3)
-        X = P.dot(np.array([[e1[0], u2[0], u3[0]], [e1[1], u2[1], u3[1]], [e1[2], u2[2], u3[2]]]))
-        x, Y = X[:, 0], X[:, 1:]
-        # Plane through the chord best fitting the vertices: the dominant direction of the
-        # vertices' offsets across the chord (2x2 eigenproblem in closed form).
-        (g22, g23), (_, g33) = Y.T.dot(Y).tolist()
-        phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
-        cp, sp = math.cos(phi), math.sin(phi)
-        YH = Y.dot(np.array([[cp, -sp], [sp, cp]]))
-        y, h = YH[:, 0], YH[:, 1]  # in the plane across the chord, and out of it
-        m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
-        normal = np.array(_cross_floats(e1, m))
+        m, nrm = _chord_plane(P, e1)
+        normal = np.array(nrm)
+        # coordinates along the chord (x), across it in the plane (y) and out of it (h)
+        x, y, h = np.array([e1, m, nrm]).dot(P.T)
         syy = float(y.dot(y))
         if not syy > 1e-18 * size * size * n:
             return None
         # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
-        k = float(y.dot(x * x - L * x + y * y)) / (2.0 * syy)
+        w = x - L
+        w *= x
+        w += y * y
+        k = float(y.dot(w)) / (2.0 * syy)
         cx, cy = 0.5 * L, k
     else:
         c0 = P.mean(axis=0)
@@ -160,20 +184,28 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
     if not (math.isfinite(radius) and radius > 0):
         return None
     dx, dy = x - cx, y - cy
-    t = np.hypot(dx, dy) - radius
-    r2 = h * h + t * t
+    t = np.hypot(dx, dy)
+    t -= radius
+    t *= t
+    r2 = h * h
+    r2 += t
     if mx < np.inf and float(_MAX(r2)) > mx * mx:
         return None
     if tol < np.inf and float(_SUM(r2)) > tol * tol * n:
         return None
     # unwrapped polar angle of every vertex relative to the first one (th[0] = 0)
     ang = np.arctan2(dy, dx)
-    th = np.cumsum((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi)
+    th = ang[1:] - ang[:-1]
+    th += np.pi
+    np.remainder(th, 2.0 * np.pi, out=th)
+    th -= np.pi
+    th = np.add.accumulate(th)  # (np.cumsum without its wrappers)
     end = float(th[-1])
     res = np.sqrt(r2)
     a0, a1, a2 = a.tolist()
-    center = np.array([a0 + cx * e1[0] + cy * m[0], a1 + cx * e1[1] + cy * m[1], a2 + cx * e1[2] + cy * m[2]])
-    x_axis = (a - center) / radius
+    cc = (a0 + cx * e1[0] + cy * m[0], a1 + cx * e1[1] + cy * m[1], a2 + cx * e1[2] + cy * m[2])
+    center = np.array(cc)
+    x_axis = np.array([(a0 - cc[0]) / radius, (a1 - cc[1]) / radius, (a2 - cc[2]) / radius])
     if L <= 1e-9 * size:
         if abs(abs(end) - 2 * np.pi) > 0.5 * np.pi:
             return None  # the loop does not go once around its centre
@@ -192,8 +224,8 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
                    "angles": [0.0, end]}, res
 
 
-# Below this many vertices the arc fit runs on Python floats (measured crossover ~22).
-_SMALL_ARC = 18
+# Below this many vertices the arc fit runs on Python floats (measured crossover ~24).
+_SMALL_ARC = 24
 _NO_CHORD = object()  # the range returns to its start: the loop case, left to the array code
 
 
@@ -202,34 +234,21 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
     vertex; stops at the first vertex farther than ``mx``). Returns ``_NO_CHORD`` for a range
     back to its start, which the array code handles."""
     n = len(pts)
-    ax, ay, az = pts[0].tolist()
-    flat = (pts - pts[0]).ravel().tolist()
+    P = pts - pts[0]
+    flat = P.ravel().tolist()
     size = max(map(abs, flat))
-    P = list(zip(flat[0::3], flat[1::3], flat[2::3]))
-    c0, c1, c2 = P[-1]
+    c0, c1, c2 = flat[-3:]
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     if not size > 0:
         return None
     if not L > 1e-9 * size:
         return _NO_CHORD
     e1 = (c0 / L, c1 / L, c2 / L)
-    u2, u3 = _perp_basis_floats(e1)
-    X = []
-    g22 = g23 = g33 = 0.0
-    for u, v, w in P:
-        y2 = u * u2[0] + v * u2[1] + w * u2[2]
-        y3 = u * u3[0] + v * u3[1] + w * u3[2]
-        X.append((u * e1[0] + v * e1[1] + w * e1[2], y2, y3))
-        g22 += y2 * y2
-        g23 += y2 * y3
-        g33 += y3 * y3
-    phi = 0.5 * math.atan2(2.0 * g23, g22 - g33)
-    cp, sp = math.cos(phi), math.sin(phi)
+    m, normal = _chord_plane(P, e1)
+    # (x, y, h): along the chord, across it in the plane, out of the plane
+    YH = P.dot(np.array([[e1[0], m[0], normal[0]], [e1[1], m[1], normal[1]], [e1[2], m[2], normal[2]]])).tolist()
     syy = num = 0.0
-    YH = []
-    for x, y2, y3 in X:
-        y = cp * y2 + sp * y3
-        YH.append((x, y, cp * y3 - sp * y2))
+    for x, y, _ in YH:
         syy += y * y
         num += y * (x * x - L * x + y * y)
     if not syy > 1e-18 * size * size * n:
@@ -253,7 +272,10 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
         ang = math.atan2(dy, dx)
         if prev is not None:
             th += (ang - prev + math.pi) % (2.0 * math.pi) - math.pi
-            lo, hi = min(lo, th), max(hi, th)
+            if th < lo:  # (lo <= 0 <= hi: at most one of them moves)
+                lo = th
+            elif th > hi:
+                hi = th
         prev = ang
     if total > tol * tol * n:
         return None
@@ -263,10 +285,10 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
     smin, smax = (lo, hi) if end > 0 else (-hi, -lo)
     if smin < -0.25 * abs(end) or smax > 1.25 * abs(end):
         return None
-    m = (cp * u2[0] + sp * u3[0], cp * u2[1] + sp * u3[1], cp * u2[2] + sp * u3[2])
-    center = np.array([ax + cx * e1[0] + cy * m[0], ay + cx * e1[1] + cy * m[1], az + cx * e1[2] + cy * m[2]])
-    x_axis = (pts[0] - center) / radius
-    return "arc", {"center": center, "normal": np.array(_cross_floats(e1, m)), "radius": radius,
+    ax, ay, az = pts[0].tolist()
+    center = (ax + cx * e1[0] + cy * m[0], ay + cx * e1[1] + cy * m[1], az + cx * e1[2] + cy * m[2])
+    x_axis = np.array([(ax - center[0]) / radius, (ay - center[1]) / radius, (az - center[2]) / radius])
+    return "arc", {"center": np.array(center), "normal": np.array(normal), "radius": radius,
                    "x_axis": x_axis, "angles": [0.0, end]}, np.sqrt(np.array(r2s))
 
 

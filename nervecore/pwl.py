@@ -106,7 +106,7 @@ class PWL:
         only of degree-2 vertices come back closed (first index repeated last). Every edge is
         used exactly once, so this also works on graphs with duplicate edges or self-loops.
         """
-        n, m = self.num_vertices, self.num_edges
+        m = self.num_edges
         if m == 0:
             return []
         deg = self.degrees()
@@ -145,7 +145,11 @@ class PWL:
                 if not used[e]:
                     out.append(walk(v, e))
         if len(out) == 0 or not all(used):
-            for v in range(n):  # what is left are closed loops of degree-2 vertices
+            # What is left are closed loops of degree-2 vertices. Only vertices of the edges
+            # still unused can start one (edges only ever become used), so scan just those,
+            # in increasing order as a scan of all vertices would.
+            left = np.flatnonzero(~np.array(used, dtype=bool))
+            for v in np.unique(self.edges[left]).tolist():
                 for k in range(st[v], st[v + 1]):
                     e = inc[k]
                     if not used[e]:

@@ -72,6 +72,43 @@ def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
         np.testing.assert_allclose(small[2], ref[2], atol=1e-12)
 
 
+def _reference_chord_plane(P, e1):
+    """The plane through the chord from the offsets across it, vertex by vertex (the
+    formulation :func:`nervecore.primitive_fits._chord_plane` takes from the scatter matrix)."""
+    from nervecore.primitive_fits import _perp_basis_floats
+
+    u2, u3 = (np.array(u) for u in _perp_basis_floats(e1))
+    y2, y3 = P @ u2, P @ u3
+    phi = 0.5 * np.arctan2(2.0 * y2 @ y3, y2 @ y2 - y3 @ y3)
+    m = np.cos(phi) * u2 + np.sin(phi) * u3
+    return m, np.cross(np.array(e1), m)
+
+
+@given(chains(min_n=3, max_n=80))
+def test_chord_plane_matches_the_per_vertex_formulation(p):
+    from nervecore.primitive_fits import _chord_plane
+
+    P = p - p[0]
+    L = float(np.linalg.norm(P[-1]))
+    if not L > 1e-6 * max(1e-300, float(np.abs(P).max())):
+        return
+    e1 = tuple((P[-1] / L).tolist())
+    y = P - np.outer(P @ np.array(e1), e1)
+    s = np.linalg.svd(y, compute_uv=False)
+    if not (s[0] > 1e-6 * L and s[0] - s[1] > 1e-3 * s[0]):
+        return  # the plane is not well defined (collinear, or no dominant direction)
+    m, n = _chord_plane(P, e1)
+    rm, rn = _reference_chord_plane(P, e1)
+    tol = 1e-9 * (1.0 + s[0] / (s[0] - s[1]))
+    np.testing.assert_allclose(m, rm, atol=tol)
+    np.testing.assert_allclose(n, rn, atol=tol)
+
+
+@given(chains(min_n=29, max_n=120))
+def test_long_line_test_with_its_sampled_early_exit_is_the_line_fit_check(p):
+    assert _line_ok(p, TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+
+
 # ---------------------------------------------------------------------- PCA frame, Kasa
 @given(st.integers(0, 2**31), st.integers(3, 60), st.sampled_from(["plane", "line", "point", "blob"]))
 def test_pca_frame_is_orthonormal_with_the_normal_of_least_spread(seed, n, kind):
@@ -318,3 +355,46 @@ def test_arc_fit_of_a_loop_back_to_its_start_is_a_circle_through_it():
         assert f[1]["radius"] == pytest.approx(0.2, rel=1e-6)
         np.testing.assert_allclose(f[1]["center"], [0.3, 0.1, 0.05], atol=1e-6)
         np.testing.assert_allclose(f[1]["center"] + 0.2 * f[1]["x_axis"], p[0], atol=1e-6)
+
+
+@st.composite
+def piecewise_chains(draw) -> np.ndarray:
+    """Chains of straight runs and arcs joined at small kinks or tangentially (slots, bent
+    lines, rounded ends), with noise: the chains the segmentation splits."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**31)))
+    pts = [np.zeros(3)]
+    heading = 0.0
+    for _ in range(draw(st.integers(2, 5))):
+        n = int(rng.integers(2, 25))
+        if rng.random() < 0.5:  # a straight run
+            step = L * np.array([np.cos(heading), np.sin(heading), 0.0])
+            pts += [pts[-1] + (k + 1) * step for k in range(n)]
+        else:  # an arc turning by up to 180 degrees
+            turn = rng.uniform(-np.pi, np.pi)
+            for k in range(n):
+                heading += turn / n
+                pts.append(pts[-1] + L * np.array([np.cos(heading), np.sin(heading), 0.0]))
+        heading += rng.choice([0.0, 0.0, rng.uniform(-0.5, 0.5)])  # tangent, or a small kink
+    p = np.array(pts)
+    return p + rng.normal(0, draw(st.sampled_from([0.0, 0.05, 0.15])) * L, p.shape)
+
+
+@given(st.one_of(piecewise_chains(), chains(min_n=8)), st.booleans())
+def test_neighbouring_lines_exit_changes_no_result(pts, closed):
+    """The early exit for two neighbouring lines gives what the full segmentation gives."""
+    import nervecore.fitting as fitting
+
+    if closed:
+        pts = np.concatenate([pts, pts[:1]])
+    fast = path_pieces(pts, closed, R)
+    saved = fitting._neighbouring_lines
+    fitting._neighbouring_lines = lambda kinds: False
+    try:
+        full = path_pieces(pts, closed, R)
+    finally:
+        fitting._neighbouring_lines = saved
+    assert [f[0] for f, _ in fast] == [f[0] for f, _ in full]
+    for (fa, sa), (fb, sb) in zip(fast, full):
+        assert np.array_equal(sa, sb)
+        for key in fa[1]:
+            assert np.allclose(np.asarray(fa[1][key], dtype=float), np.asarray(fb[1][key], dtype=float))
