@@ -146,6 +146,27 @@ def _simple_edges(edges: np.ndarray) -> np.ndarray:
     return out
 
 
+def _with_edges(pwl: PWL, new: np.ndarray, n: int) -> np.ndarray:
+    """``_simple_edges(np.concatenate([pwl.edges, new]))`` for int64 ``new`` rows whose ids,
+    like the graph's, are below ``n``.
+
+    On a graph refine tracks the old edges already are sorted (min, max) rows without loops
+    or repeats (see :func:`_tracked`), so only the new rows are put in that form; the keys
+    ``a * n + b`` (``0 <= a <= b < n``) sort as the rows (a, b) do for any such ``n``, so the
+    sorted, deduplicated rows are the same.
+    """
+    e = pwl.edges
+    if not _tracked(pwl) or len(e) == 0 or len(new) == 0:
+        return _simple_edges(np.concatenate([e, new]))
+    a, b = np.minimum(new[:, 0], new[:, 1]), np.maximum(new[:, 0], new[:, 1])
+    key = np.concatenate([e[:, 0] * n + e[:, 1], (a * n + b)[a != b]])
+    key.sort()
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+    out = np.empty((len(key), 2), dtype=np.int64)
+    np.divmod(key, n, out=(out[:, 0], out[:, 1]))
+    return out
+
+
 def _compact(vertices: np.ndarray, edges: np.ndarray, validate: bool = False) -> PWL:
     """Drop vertices without edges, renumbering the rest in order. ``vertices`` come from a
     valid graph unless ``validate`` (then the graph is built by ``PWL``, which checks them)."""
@@ -153,7 +174,8 @@ def _compact(vertices: np.ndarray, edges: np.ndarray, validate: bool = False) ->
     keep[edges.ravel()] = True
     new = keep.cumsum() - 1
     make = PWL if validate else _graph
-    return make(vertices[keep], new[edges] if len(edges) else np.zeros((0, 2), dtype=np.int64))
+    # compress / take: the rows fancy indexing gives, several times faster on these arrays
+    return make(vertices.compress(keep, axis=0), new.take(edges) if len(edges) else np.zeros((0, 2), dtype=np.int64))
 
 
 # Steps that find nothing to do return their input object, so the steps after them would
@@ -233,13 +255,13 @@ def _neighbour_sums(pwl: PWL) -> np.ndarray:
     vertex's neighbour, and a degree-2 vertex's other neighbour plus the one it is entered
     from, with no sorting (the float sums of vertex ids are exact integers)."""
     e, n = pwl.edges, pwl.num_vertices
-    return _cached(pwl, "nsum", lambda: _frozen((np.bincount(e[:, 0], weights=e[:, 1], minlength=n)
-                                                 + np.bincount(e[:, 1], weights=e[:, 0], minlength=n)).astype(np.int64)))
+    return _cached(pwl, "nsum", lambda: _frozen(np.bincount(e.ravel(), weights=e[:, ::-1].ravel(),
+                                                            minlength=n).astype(np.int64)))
 
 
 def _end_pairs(pwl: PWL, ends: np.ndarray, radius: float) -> np.ndarray:
     """``cKDTree(v[ends]).query_pairs(radius)`` for the degree-1 vertices ``ends``, memoised."""
-    tree = _cached(pwl, "end_tree", lambda: cKDTree(pwl.vertices[ends]))
+    tree = _cached(pwl, "end_tree", lambda: cKDTree(pwl.vertices.take(ends, axis=0)))
     return _cached(pwl, ("end_pairs", radius),
                    lambda: _frozen(tree.query_pairs(radius, output_type="ndarray")))
 
@@ -333,7 +355,7 @@ def _dangling_uncached(pwl: PWL, steps: int) -> Tuple[np.ndarray, np.ndarray, np
     ends, back, tails = _walks(pwl, steps)
     if len(ends) == 0:
         return ends, _frozen(np.zeros((0, 3))), tails
-    t = pwl.vertices[ends] - pwl.vertices[back]
+    t = pwl.vertices.take(ends, axis=0) - pwl.vertices.take(back, axis=0)
     norm = _row_norms(t)[:, None]
     t = np.divide(t, norm, out=np.zeros_like(t), where=norm > 0)
     return ends, _frozen(t), _frozen(tails)
@@ -350,7 +372,7 @@ def clean(pwl: PWL, resolution: int, merge_tol: float = DEFAULTS["merge_tol"]) -
         # so checking sorted neighbours finds them without a KD-tree (several times faster).
         tol = merge_tol * cube_size(resolution)
         order = (v @ _OBLIQUE).argsort(kind="stable")
-        w = v[order]
+        w = v.take(order, axis=0)
         same = _row_norms(np.diff(w, axis=0)) <= tol
         if same.any():
             cluster = np.concatenate([[0], (~same).cumsum()])  # runs of linked neighbours
@@ -392,8 +414,9 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
         two = nbr[ptr[u][:, None] + np.arange(2)]  # u's two neighbours; w is the one that is not v
         w = np.where(two[:, 0] == ends, two[:, 1], two[:, 0])
     v = pwl.vertices
-    d1 = v[u] - v[w]
-    d2 = v[ends] - v[u]
+    vu = v.take(u, axis=0)
+    d1 = vu - v.take(w, axis=0)
+    d2 = v.take(ends, axis=0) - vu
     n1 = _row_norms(d1)
     n2 = _row_norms(d2)
     cosang = np.einsum("ij,ij->i", d1, d2) / np.maximum(n1 * n2, 1e-300)
@@ -402,8 +425,8 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
         return pwl
     drop = np.zeros(pwl.num_vertices, dtype=bool)
     drop[ends[hook]] = True
-    keep = ~drop[pwl.edges].any(axis=1)
-    return _compact(v, pwl.edges[keep])
+    keep = ~drop.take(pwl.edges).any(axis=1)
+    return _compact(v, pwl.edges.compress(keep, axis=0))
 
 
 def reconnect(
@@ -419,22 +442,21 @@ def reconnect(
     ends, out, _ = _dangling(pwl, tangent_steps)
     if len(ends) < 2:
         return pwl
-    pos = pwl.vertices[ends]
+    pos = pwl.vertices.take(ends, axis=0)
     pairs = _end_pairs(pwl, ends, delta_r * cube_size(resolution))
     if len(pairs) == 0:
         return pwl
     i, j = pairs[:, 0], pairs[:, 1]
-    d = pos[j] - pos[i]
+    d = pos.take(j, axis=0) - pos.take(i, axis=0)
     dist = _row_norms(d)
     t2 = np.divide(d, dist[:, None], out=np.zeros_like(d), where=dist[:, None] > 0)
     # t1 = outward tangent at p1; t3 = tangent at p2 in the travel direction = -outward(p2).
-    score = np.einsum("ij,ij->i", out[i], t2) - np.einsum("ij,ij->i", out[j], t2)
+    score = np.einsum("ij,ij->i", out.take(i, axis=0), t2) - np.einsum("ij,ij->i", out.take(j, axis=0), t2)
     ok = score > consistency
     new = _greedy_pairs(i[ok], j[ok], -score[ok], len(ends))
     if not new:
         return pwl
-    e = np.concatenate([pwl.edges, ends[np.asarray(new)]])
-    return _graph(pwl.vertices, _simple_edges(e))
+    return _graph(pwl.vertices, _with_edges(pwl, ends[np.asarray(new)], pwl.num_vertices))
 
 
 def _greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> List[Tuple[int, int]]:
@@ -471,7 +493,7 @@ def bridge(
     l = cube_size(resolution)
     reach, tol = delta_r * l, bridge_tol * l
     v = pwl.vertices
-    pos = v[ends]
+    pos = v.take(ends, axis=0)
     new_v: List[np.ndarray] = []
     new_e: List[Tuple[int, int]] = []
     used = np.zeros(len(ends), dtype=bool)
@@ -509,23 +531,24 @@ def bridge(
     # tests on all candidates at once.
     free = (~used & (out != 0).any(axis=1)).nonzero()[0]
     if len(free):
-        owner, q = _ray_candidates(pwl, pos[free], out[free], reach, tol)
+        owner, q = _ray_candidates(pwl, pos.take(free, axis=0), out.take(free, axis=0), reach, tol)
         if len(q):
             a = free[owner]
-            d = v[q] - pos[a]
-            s_ = np.einsum("ij,ij->i", d, out[a])
-            perp = _row_norms(d - s_[:, None] * out[a])
+            d = v.take(q, axis=0) - pos.take(a, axis=0)
+            oa = out.take(a, axis=0)
+            s_ = np.einsum("ij,ij->i", d, oa)
+            perp = _row_norms(d - s_[:, None] * oa)
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
-            ok &= ~(tails[a] == q[:, None]).any(axis=1)  # off the end's own tail
+            ok &= ~(tails.take(a, axis=0) == q[:, None]).any(axis=1)  # off the end's own tail
             if ok.any():
-                a, q, dist = a[ok], q[ok], _row_norms(d[ok])
+                a, q, dist = a[ok], q[ok], _row_norms(d.compress(ok, axis=0))
                 order = np.lexsort((dist, a))  # per end, nearest first
                 a, q = a[order], q[order]
                 first = np.concatenate([[True], a[1:] != a[:-1]])
                 new_e += [(int(ends[x]), int(y)) for x, y in zip(a[first].tolist(), q[first].tolist())]
     if not new_e:
         return pwl
-    edges = _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)]))
+    edges = _with_edges(pwl, np.asarray(new_e, dtype=np.int64), len(v) + len(new_v))
     if not new_v:
         return _graph(v, edges)
     extra = np.asarray(new_v).reshape(-1, 3)
@@ -554,7 +577,7 @@ def _ray_candidates(pwl: PWL, p: np.ndarray, o: np.ndarray, reach: float,
         dx = v[:, 0] - p[:, 0:1]  # (k, V): the vertices' x offsets from each end
         k, q = np.nonzero((dx <= half) & (dx >= -half))  # row by row, q increasing
         if len(q):
-            d = np.abs(v[q, 1:] - p[k, 1:])
+            d = np.abs(v.take(q, axis=0)[:, 1:] - p.take(k, axis=0)[:, 1:])
             box = (d[:, 0] <= half) & (d[:, 1] <= half)
             k, q = k[box], q[box]
         return k, q
@@ -588,36 +611,37 @@ def close_ends(
     reach = delta_r * cube_size(resolution)
     tol = bridge_tol * cube_size(resolution)
     v = pwl.vertices
-    pos = v[ends]
+    pos = v.take(ends, axis=0)
     new_e: List[Tuple[int, int]] = []
     used = np.zeros(len(ends), dtype=bool)
     if len(ends) >= 2:
         pairs = _end_pairs(pwl, ends, 2.0 * reach)
         if len(pairs):
-            keep = ~(tails[pairs[:, 0]] == ends[pairs[:, 1]][:, None]).any(axis=1)
-            pairs = pairs[keep].reshape(-1, 2)
-            d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+            keep = ~(tails.take(pairs[:, 0], axis=0) == ends[pairs[:, 1]][:, None]).any(axis=1)
+            pairs = pairs.compress(keep, axis=0).reshape(-1, 2)
+            d = pos.take(pairs[:, 1], axis=0) - pos.take(pairs[:, 0], axis=0)
             dist = _row_norms(d)
             t2 = d / np.maximum(dist, 1e-300)[:, None]
-            score = np.einsum("ij,ij->i", out[pairs[:, 0]], t2) - np.einsum("ij,ij->i", out[pairs[:, 1]], t2)
+            score = (np.einsum("ij,ij->i", out.take(pairs[:, 0], axis=0), t2)
+                     - np.einsum("ij,ij->i", out.take(pairs[:, 1], axis=0), t2))
             # Any two ends within delta_r; ends facing each other (the paper's tangent test)
             # up to 2 delta_r - a gap of several lost cubes on one curve.
             ok = (dist < reach) | (score > consistency)
-            pairs, dist = pairs[ok], dist[ok]
+            pairs, dist = pairs.compress(ok, axis=0), dist[ok]
             for a, b in _greedy_pairs(pairs[:, 0], pairs[:, 1], dist, len(ends)):
                 used[a] = used[b] = True
                 new_e.append((int(ends[a]), int(ends[b])))
     rest = (~used).nonzero()[0]
     if len(rest):
         tree = _vertex_tree(pwl)
-        for a, near in zip(rest.tolist(), tree.query_ball_point(pos[rest], 2.0 * reach)):
+        for a, near in zip(rest.tolist(), tree.query_ball_point(pos.take(rest, axis=0), 2.0 * reach)):
             if not near:
                 continue
             q = np.array(near, dtype=np.int64)
             q = q[~(q[:, None] == tails[a]).any(axis=1)]  # off its own tail
             if len(q) == 0:
                 continue
-            d = v[q] - pos[a]
+            d = v.take(q, axis=0) - pos[a]
             dist = np.sqrt(np.add.reduce(d * d, axis=1))
             along = d @ out[a]
             # Within delta_r: anything not back along its own curve (within 120 degrees of
@@ -630,7 +654,7 @@ def close_ends(
                 new_e.append((int(ends[a]), int(q[k[dist[k].argmin()]])))  # nearest; ties: first
     if not new_e:
         return pwl
-    return _graph(v, _simple_edges(np.concatenate([pwl.edges, np.asarray(new_e, dtype=np.int64)])))
+    return _graph(v, _with_edges(pwl, np.asarray(new_e, dtype=np.int64), len(v)))
 
 
 def _path_summary(pwl: PWL) -> Tuple[np.ndarray, int, np.ndarray, np.ndarray]:
@@ -771,7 +795,7 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     drop_path = dangling & ((short & (junction | bool(isolated))) | protruding)
     if not drop_path.any():
         return pwl
-    return _compact(pwl.vertices, pwl.edges[~drop_path[label]])
+    return _compact(pwl.vertices, pwl.edges.compress(~drop_path[label], axis=0))
 
 
 def _remove_short_spurs(pwl: PWL, n_p: int, isolated: bool) -> PWL:
@@ -791,7 +815,7 @@ def _remove_short_spurs(pwl: PWL, n_p: int, isolated: bool) -> PWL:
     drop = (d > 2) | (d == 1) if isolated else d > 2
     if not drop.any():
         return pwl
-    rows = tails[drop]
+    rows = tails.compress(drop, axis=0)
     x, y = rows[:, :-1].ravel(), rows[:, 1:].ravel()
     step = y >= 0  # the walks' moves x -> y, each along an edge
     x, y = x[step], y[step]
@@ -799,7 +823,7 @@ def _remove_short_spurs(pwl: PWL, n_p: int, isolated: bool) -> PWL:
     e, n = pwl.edges, pwl.num_vertices
     keep = np.ones(len(e), dtype=bool)
     keep[(e[:, 0] * n + e[:, 1]).searchsorted(np.minimum(x, y) * n + np.maximum(x, y))] = False
-    return _compact(pwl.vertices, e[keep])
+    return _compact(pwl.vertices, e.compress(keep, axis=0))
 
 
 def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta_p"]) -> PWL:
@@ -834,8 +858,8 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     e_need = need[label].nonzero()[0]
     e_need = e_need[label[e_need].argsort(kind="stable")]  # by path, then edge index
     lab = label[e_need]
-    ends = pwl.edges[e_need]
-    lengths_need = _row_norms(v[ends[:, 1]] - v[ends[:, 0]])  # as PWL.edge_lengths
+    ends = pwl.edges.take(e_need, axis=0)
+    lengths_need = _row_norms(v.take(ends[:, 1], axis=0) - v.take(ends[:, 0], axis=0))  # as PWL.edge_lengths
     n_v = int(pwl.num_vertices)
     vkey = _unique(np.repeat(lab, 2) * n_v + ends.ravel())
     vids = vkey % n_v
@@ -843,7 +867,7 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
     e_cut = np.concatenate([[0], np.diff(lab).nonzero()[0] + 1, [len(lab)]]).tolist()
     v_cut = np.concatenate([[0], np.diff(vkey // n_v).nonzero()[0] + 1, [len(vkey)]]).tolist()
     length = {p: float(lengths_need[i:j].sum()) for p, i, j in zip(p_need, e_cut, e_cut[1:])}
-    pts = {p: v[vids[i:j]] for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
+    pts = {p: v.take(vids[i:j], axis=0) for p, i, j in zip(p_need, v_cut, v_cut[1:])}  # each path's vertices, once
 
     drop = np.zeros(n_paths + 1, dtype=bool)
     for p in loops.tolist():
@@ -861,7 +885,7 @@ def merge_multipaths(pwl: PWL, resolution: int, delta_p: float = DEFAULTS["delta
                 kept.append(p)
     if not drop.any():
         return pwl
-    out = _compact(v, pwl.edges[~drop[label]])
+    out = _compact(v, pwl.edges.compress(~drop[label], axis=0))
     # The dropped paths end at junctions; where each keeps degree > 2, the other paths stay
     # as they were (same ends, edges and vertices in the same order), so a second pass finds
     # the same groups less the dropped paths: the kept ones, which it keeps again (each was
@@ -963,12 +987,52 @@ def _on_short_cycle(n: int, e: np.ndarray) -> np.ndarray:
     return np.bincount(eid[tri | sq], minlength=len(e)) > 0
 
 
+def _junction_on_short_cycle(pwl: PWL) -> bool:
+    """Whether a triangle or square of the simple graph ``pwl`` passes through a vertex of
+    degree > 2 (memoised).
+
+    For a junction j with neighbours x_1..x_d, list the x_i and, for each i, the neighbours
+    of x_i other than j. Each part has no repeats (simple graph, no loops: x_i is not its own
+    neighbour), so a value listed twice is an x_k beside some x_i (k != i: the triangle
+    j x_i x_k) or a vertex y != j beside two x_i (the square j x_i y x_k); conversely such a
+    triangle or square lists that vertex twice. All junctions at once, as keys j * n + vertex:
+    the neighbours of junctions from their edges, a degree-2 x's other neighbour from the
+    :func:`_neighbour_sums`, a junction x's from the junctions' own lists.
+    """
+    def make() -> bool:
+        deg = _degrees(pwl)
+        flat = pwl.edges.ravel()  # slot 2k + s is end s of edge k
+        slot = (deg > 2)[flat].nonzero()[0]  # the edge ends at junctions
+        j1, x = flat[slot], flat[slot ^ 1]  # (junction, neighbour) pairs
+        dx = deg[x]
+        two = dx == 2
+        j2 = j1[two]
+        n = int(pwl.num_vertices)
+        parts = [j1 * n + x, j2 * n + (_neighbour_sums(pwl)[x[two]] - j2)]
+        jx = (dx > 2).nonzero()[0]
+        if len(jx):  # x a junction too: its neighbours are the pairs (x, z), z != j
+            order = j1.argsort(kind="stable")
+            by_j, nb = j1[order], x[order]
+            lo, hi = by_j.searchsorted(x[jx]), by_j.searchsorted(x[jx], side="right")
+            cnt = hi - lo
+            own = np.repeat(jx, cnt)
+            z = nb[np.repeat(lo - (cnt.cumsum() - cnt), cnt) + np.arange(int(cnt.sum()))]
+            jj = j1[own]
+            parts.append((jj * n + z)[z != jj])
+        keys = np.concatenate(parts)
+        keys.sort()
+        return bool((keys[1:] == keys[:-1]).any())
+    return _cached(pwl, "junction_cycle", make)
+
+
 def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAULTS["cycle_radius"]) -> PWL:
     """Contract triangles and squares lying in one 2x2x2 block of cubes to a single vertex.
 
-    Edges on a triangle or a square are found by :func:`_on_short_cycle`. Clusters of such edges whose vertices all lie
-    within ``cycle_radius * l`` of their centroid become one vertex at that centroid; larger
-    clusters (parallel double tracks) are left to :func:`merge_multipaths`.
+    Edges on a triangle or a square are found by :func:`_on_short_cycle` (on a graph refine
+    tracks, only once :func:`_junction_on_short_cycle` says there is one to find). Clusters
+    of such edges whose vertices all lie within ``cycle_radius * l`` of their centroid become
+    one vertex at that centroid; larger clusters (parallel double tracks) are left to
+    :func:`merge_multipaths`.
     """
     n, e_all = pwl.num_vertices, pwl.edges
     if len(e_all) < 3:
@@ -979,13 +1043,18 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     near = _degrees(pwl) >= 3
     if not near.any():
         return pwl
+    # Every short cycle among the edges `e` below passes through a junction of pwl (an
+    # all-degree-2 cycle is a component without one, so none of its vertices is near), and
+    # is one of pwl (a subgraph's cycle): with none through a junction, `on` is all False.
+    if _tracked(pwl) and not _junction_on_short_cycle(pwl):
+        return pwl
     a, b = e_all[:, 0], e_all[:, 1]
     for _ in range(2):  # two hops: the far end of every edge with a near end
         hit = near.copy()
         hit[b[near[a]]] = True
         hit[a[near[b]]] = True
         near = hit
-    e = e_all[near[a] & near[b]]
+    e = e_all.compress(near[a] & near[b], axis=0)
     if len(e) < 3:
         return pwl
     on = _on_short_cycle(n, e)

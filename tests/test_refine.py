@@ -277,3 +277,45 @@ def test_options_are_checked():
     with pytest.raises(TypeError):
         refine(g.vertices, R)
     assert set(DEFAULTS) >= {"delta_r", "n_p", "delta_p", "brep", "consistency"}
+
+
+def _random_tracked_graph(rng, n):
+    """clean()'s output (simple, sorted rows) of a random sparse graph, tracked as in refine."""
+    from nervecore.refine import _track
+
+    v = rng.uniform(-1.0, 1.0, (n, 3))
+    e = rng.integers(0, n, (int(rng.integers(1, 2 * n)), 2))
+    return _track(clean(PWL(v, e), R))
+
+
+def test_junction_short_cycle_prefilter_matches_the_edge_test():
+    from nervecore.refine import _junction_on_short_cycle, _on_short_cycle
+
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(400):
+        g = _random_tracked_graph(rng, int(rng.integers(2, 40)))
+        if g.num_edges == 0:
+            continue
+        deg = g.degrees()
+        on = _on_short_cycle(g.num_vertices, g.edges)
+        at_junction = (deg[g.edges[:, 0]] > 2) | (deg[g.edges[:, 1]] > 2)
+        expected = bool((on & at_junction).any())  # a short cycle has an edge at each of its vertices
+        assert _junction_on_short_cycle(g) == expected
+        seen.add(expected)
+    assert seen == {True, False}
+
+
+def test_adding_edges_to_a_tracked_graph_matches_simple_edges():
+    from nervecore.refine import _simple_edges, _with_edges
+
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        g = _random_tracked_graph(rng, int(rng.integers(2, 30)))
+        n = g.num_vertices + int(rng.integers(1, 3))  # new vertices, as bridge adds
+        new = rng.integers(0, n, (int(rng.integers(0, 6)), 2))
+        if len(new) and g.num_edges and rng.random() < 0.5:
+            new[0] = g.edges[int(rng.integers(0, g.num_edges))][::-1]  # an edge it already has
+        expected = _simple_edges(np.concatenate([g.edges, new]))
+        got = _with_edges(g, new, n)
+        assert got.dtype == expected.dtype and np.array_equal(got, expected)
