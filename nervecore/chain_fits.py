@@ -17,6 +17,8 @@ import numpy as np
 
 __all__ = ["ChainFits"]
 
+_UNTESTED = object()  # a range the arc memo has no answer for yet
+
 
 class ChainFits:
     """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
@@ -50,18 +52,23 @@ class ChainFits:
         key = (a, b)
         got = self._line.get(key)
         if got is None:
-            got = self._line[key] = bool(self._single_line(self.pts[a : b + 1]))
+            got = self._line[key] = self._test_line(a, b)
         return got
+
+    def _test_line(self, a: int, b: int) -> bool:
+        """The single line test of pts[a..b] (a hook for subclasses with a faster one)."""
+        return bool(self._single_line(self.pts[a : b + 1]))
 
     def arc_fit(self, a: int, b: int) -> Optional[tuple]:
         """The arc (or circle) fit of pts[a..b] through both ends, or None when it misses."""
         key = (a, b)
-        if key not in self._arc:
+        fit = self._arc.get(key, _UNTESTED)
+        if fit is _UNTESTED:
             fit = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
             if fit is not None and fit[0] == "arc" and self._flat(fit[1]) is False:
                 fit = None  # too flat for an arc, bowing too far for a line
             self._arc[key] = fit
-        return self._arc[key]
+        return fit
 
     def arc(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit an arc through pts[a] and pts[b] (or a circle back to pts[a])?"""
@@ -106,9 +113,10 @@ class ChainFits:
             return n - 1
         step = max(1, int(step))
         good, bad = lo, n
+        test = self.line if kind == "line" else self.arc  # (self.ok, without its dispatch)
         while True:
             e = min(n - 1, lo + step)
-            if self.ok(kind, s, e):
+            if test(s, e):
                 good = e
                 if e == n - 1:
                     return e
@@ -118,23 +126,23 @@ class ChainFits:
                 break
         if bad - good > 2:
             m = min(bad - 1, max(good + 1, self._guess(kind, s, good, bad)))
-            if self.ok(kind, s, m):  # then its successor usually fails
+            if test(s, m):  # then its successor usually fails
                 good = m
                 if m + 1 < bad:
-                    if self.ok(kind, s, m + 1):
+                    if test(s, m + 1):
                         good = m + 1
                     else:
                         bad = m + 1
             else:  # then its predecessor usually passes
                 bad = m
                 if m - 1 > good:
-                    if self.ok(kind, s, m - 1):
+                    if test(s, m - 1):
                         good = m - 1
                     else:
                         bad = m - 1
         while bad - good > 1:
             mid = (good + bad) // 2
-            if self.ok(kind, s, mid):
+            if test(s, mid):
                 good = mid
             else:
                 bad = mid

@@ -19,9 +19,9 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _prim, path_pieces, piece_curve
+from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _path_pieces, _prim, piece_curve
 from .meeting_points import junction_points_flat
-from .primitive_fits import _arc_fit, _cross_floats, _dot3
+from .primitive_fits import _arc_fit, _cross_floats, _dot3, _floats3
 from .pwl import PWL
 
 __all__ = ["extract_curves"]
@@ -103,18 +103,18 @@ def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
     """The point of a line or arc fit nearest to p (None for other kinds). Python floats:
     a part has hundreds of these 3-vector problems."""
     kind, q, _ = fit
-    px, py, pz = np.asarray(p, dtype=np.float64).tolist()
+    px, py, pz = _floats3(p)
     if kind == "line":
-        ax, ay, az = np.asarray(q["start"], dtype=np.float64).tolist()
-        bx, by, bz = np.asarray(q["end"], dtype=np.float64).tolist()
+        ax, ay, az = _floats3(q["start"])
+        bx, by, bz = _floats3(q["end"])
         dx, dy, dz = bx - ax, by - ay, bz - az
         den = dx * dx + dy * dy + dz * dz
         t = 0.0 if den == 0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / den))
         return np.array([ax + t * dx, ay + t * dy, az + t * dz])
     if kind == "arc":
-        c = np.asarray(q["center"], dtype=np.float64).tolist()
-        n = np.asarray(q["normal"], dtype=np.float64).tolist()
-        x = np.asarray(q["x_axis"], dtype=np.float64).tolist()
+        c = _floats3(q["center"])
+        n = _floats3(q["normal"])
+        x = _floats3(q["x_axis"])
         r = float(q["radius"])
         y = _cross_floats(n, x)
         w = (px - c[0], py - c[1], pz - c[2])
@@ -235,7 +235,7 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
         if line:  # most paths: one line, found for all paths at once below
             got = [(("line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))), pts)]
         else:
-            got = path_pieces(pts, closed, r, **o)
+            got = _path_pieces(pts, closed, r, o)
         for n, p in enumerate(got):
             va = int(path[0]) if n == 0 and not closed and deg[path[0]] > 2 else -1
             vb = int(path[-1]) if n == len(got) - 1 and not closed and deg[path[-1]] > 2 else -1

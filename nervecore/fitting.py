@@ -15,7 +15,7 @@ path's vertices to it is below ``fit_tol * l`` and the largest below ``fit_max *
 from __future__ import annotations
 
 import math
-from typing import List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy.interpolate import BSpline, make_lsq_spline
@@ -25,6 +25,8 @@ from scipy.sparse.linalg import spsolve
 from .chain_fits import ChainFits
 from .curves import Curve
 from .primitive_fits import (
+    _ONES3,
+    _SMALL_LINE,
     Vec3,
     _arc_fit,
     _centre_2d_fit,
@@ -32,9 +34,14 @@ from .primitive_fits import (
     _cross_floats,
     _dot3,
     _Fit,
+    _floats3,
     _line_fit,
     _line_ok,
+    _line_ok_array,
+    _line_ok_floats,
+    _line_samples,
     _ok,
+    _with_arrays,
 )
 
 __all__ = [
@@ -196,7 +203,11 @@ def _fit_periodic(pts: np.ndarray, k: int) -> Optional[Curve]:
 
 
 # ---------------------------------------------------------------------- corners
-def _turns(pts: np.ndarray, closed: bool, window: float):
+# (turn angles, vertex indices, arc-length positions, loop period): see _turns
+Turns = Tuple[np.ndarray, np.ndarray, np.ndarray, float]
+
+
+def _turns(pts: np.ndarray, closed: bool, window: float) -> Turns:
     """Turn angle (degrees) at each vertex between the chords reaching ``window`` (arc
     length) back and ahead. Returns (turn, vertex index, arc-length position, loop period);
     closed paths (last = first) give every vertex of pts[:-1], open ones the interior ones."""
@@ -211,7 +222,7 @@ def _turns(pts: np.ndarray, closed: bool, window: float):
         idx = np.arange(1, n - 1)
     seg = ext[1:] - ext[:-1]
     s = np.zeros(len(ext))
-    np.cumsum(np.sqrt(np.einsum("ij,ij->i", seg, seg)), out=s[1:])
+    np.add.accumulate(np.sqrt(np.einsum("ij,ij->i", seg, seg)), out=s[1:])  # (np.cumsum's own kernel)
     period = s[2 * m] - s[m] if closed else np.inf
     si = s[idx]
     back = np.maximum(np.searchsorted(s, si - window, side="right") - 1, 0)
@@ -233,7 +244,12 @@ def corner_indices(pts: np.ndarray, closed: bool, window: float, angle_deg: floa
     one window). For closed paths (last = first) indices refer to pts[:-1], cyclically."""
     if len(pts) < 3 or (closed and len(pts) < 4):
         return np.zeros(0, dtype=np.int64)
-    turn, idx, pos, period = _turns(pts, closed, window)
+    return _corners_of_turns(_turns(pts, closed, window), closed, window, angle_deg)
+
+
+def _corners_of_turns(turns: Turns, closed: bool, window: float, angle_deg: float) -> np.ndarray:
+    """:func:`corner_indices` from the path's :func:`_turns`."""
+    turn, idx, pos, period = turns
     cand = np.flatnonzero(turn > angle_deg)
     if len(cand) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -304,10 +320,30 @@ def _spline_fit(pts: np.ndarray, closed: bool, degree: int) -> _Fit:
     return c.kind, dict(c.params, _closed=c.closed), np.zeros(len(pts))
 
 
+class _ChainTests(ChainFits):
+    """:class:`ChainFits` with this module's line and arc tests, whose line tests read a list
+    copy of the chain's points (the same floats as the ranges' own ``tolist``: the same
+    answers, without a slice to convert per test; a chain takes hundreds)."""
+
+    def __init__(self, pts: np.ndarray, tol: float, mx: float, flat_turn_deg: float) -> None:
+        super().__init__(pts, mx, flat_turn_deg, lambda p: _line_ok(p, tol, mx),
+                         lambda p: _arc_fit(p, tol, mx, arrays=False))  # (see _pieces_from_cuts)
+        self._tol = tol
+        self._rows: List[List[float]] = pts.tolist()
+
+    def _test_line(self, a: int, b: int) -> bool:
+        """:func:`nervecore.primitive_fits._line_ok` of pts[a..b], step by step."""
+        rows, n = self._rows, b - a + 1
+        if n <= _SMALL_LINE:
+            return _line_ok_floats(rows[a : b + 1], self._tol, self.mx)
+        if not _line_ok_floats([rows[i] for i in _line_samples(a, n)], np.inf, self.mx):
+            return False
+        return _line_ok_array(self.pts[a : b + 1], self._tol, self.mx)
+
+
 def _chain_fits(pts: np.ndarray, o: dict, l: float) -> ChainFits:
     """The memoised line / arc tests of one chain (see :mod:`nervecore.chain_fits`)."""
-    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    return ChainFits(pts, mx, o["flat_turn"], lambda p: _line_ok(p, tol, mx), lambda p: _arc_fit(p, tol, mx))
+    return _ChainTests(pts, o["fit_tol"] * l, o["fit_max"] * l, o["flat_turn"])
 
 
 def _segment_cuts(fits: ChainFits, o: dict, whole_tried: bool = False) -> Optional[List[int]]:
@@ -458,17 +494,20 @@ def _move_cut(fits: ChainFits, cuts: List[int], kinds: List[str], i: int) -> str
     centre = fits.memo[key]
     if centre is None or c1 - c0 < 1:
         return "stays"
-    p0 = pts[c0]
-    d = pts[c1] - p0
-    dn2 = float(d.dot(d))
+    # the foot of the perpendicular from the centre onto the line's core (Python floats)
+    (px, py, pz), (qx, qy, qz) = pts[[c0, c1]].tolist()
+    dx, dy, dz = qx - px, qy - py, qz - pz
+    dn2 = dx * dx + dy * dy + dz * dz
     if not dn2 > 0:
         return "stays"
-    foot = p0 + (float((centre - p0).dot(d)) / dn2) * d
+    ox, oy, oz = centre.tolist()
+    t = ((ox - px) * dx + (oy - py) * dy + (oz - pz) * dz) / dn2
     lo, hi = a + 2, b - 2  # both pieces keep at least three vertices
     if hi < lo:
         return "stays"
-    off = pts[lo : hi + 1] - foot
-    k = lo + int(np.argmin(np.einsum("ij,ij->i", off, off)))
+    off = pts[lo : hi + 1] - np.array((px + t * dx, py + t * dy, pz + t * dz))
+    off *= off
+    k = lo + int(off.dot(_ONES3).argmin())
     if k == c:
         return "stays"
     if fits.ok(ka, a, k) and fits.ok(kb, k, b):
@@ -486,7 +525,7 @@ def _pieces_from_cuts(fits: ChainFits, cuts: List[int], o: dict) -> List[Piece]:
         if kind == "line":
             f = _chord(piece)
         elif kind is not None:
-            f = fits.arc_fit(a, b)
+            f = _with_arrays(fits.arc_fit(a, b))  # (the chain's fits may hold float tuples)
         else:
             f = _spline_fit(piece, False, o["degree"])
         out.append((f, piece))
@@ -498,15 +537,15 @@ def _end_tangents(fit: _Fit) -> Tuple[Vec3, Vec3]:
     arc fit; zero vectors for other kinds."""
     kind, p, _ = fit
     if kind == "line":
-        s0, s1, s2 = np.asarray(p["start"], dtype=np.float64).tolist()
-        e0, e1, e2 = np.asarray(p["end"], dtype=np.float64).tolist()
+        s0, s1, s2 = _floats3(p["start"])
+        e0, e1, e2 = _floats3(p["end"])
         d = (e0 - s0, e1 - s1, e2 - s2)
         n = math.sqrt(_dot3(d, d))
         d = (d[0] / n, d[1] / n, d[2] / n) if n > 0 else d
         return d, d
     if kind == "arc":
-        x = tuple(np.asarray(p["x_axis"], dtype=np.float64).tolist())
-        y = _cross_floats(tuple(np.asarray(p["normal"], dtype=np.float64).tolist()), x)
+        x = tuple(_floats3(p["x_axis"]))
+        y = _cross_floats(tuple(_floats3(p["normal"])), x)
         t1 = float(p["angles"][1])
         s = 1.0 if t1 >= 0 else -1.0
         c, sn = math.cos(t1), math.sin(t1)
@@ -519,15 +558,23 @@ def _smooth(pieces: List[Piece], o: dict, closed: bool) -> bool:
     """Whether consecutive pieces alternate between lines and arcs and meet
     tangent-continuously (see ``smooth_angle``)."""
     cos_lim = np.cos(np.radians(o["smooth_angle"]))
-    pairs = list(zip(pieces[:-1], pieces[1:]))
+    pairs = [(i, i + 1) for i in range(len(pieces) - 1)]
     if closed and len(pieces) > 1:
-        pairs.append((pieces[-1], pieces[0]))
-    for (fa, _), (fb, _) in pairs:
-        if fa[0] == fb[0]:
+        pairs.append((len(pieces) - 1, 0))
+    tangents: Dict[int, Tuple[Vec3, Vec3]] = {}  # each piece's, computed once (it has two joints)
+
+    def end_tangents(i: int) -> Tuple[Vec3, Vec3]:
+        got = tangents.get(i)
+        if got is None:
+            got = tangents[i] = _end_tangents(pieces[i][0])
+        return got
+
+    for a, b in pairs:
+        if pieces[a][0][0] == pieces[b][0][0]:
             # Two lines, or two arcs, meeting without a corner and not merged into one: the
             # chain is a freeform curve approximated piecewise, not a CAD line/arc sequence.
             return False
-        if _dot3(_end_tangents(fa)[1], _end_tangents(fb)[0]) < cos_lim:
+        if _dot3(end_tangents(a)[1], end_tangents(b)[0]) < cos_lim:
             return False
     return True
 
@@ -546,17 +593,18 @@ def _chain_pieces(pts: np.ndarray, o: dict, l: float, whole_tried: bool = False)
     return [(_spline_fit(pts, False, o["degree"]), pts)]
 
 
-def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
+def _loop_pieces(pts: np.ndarray, o: dict, l: float, turns: Optional[Turns] = None) -> Optional[List[Piece]]:
     """Line/arc pieces of a corner-free loop (slots, rounded polygons), or None (freeform).
 
     The loop's start is arbitrary and would cut a primitive in two, so it is moved to the
     middle of the longest straight run (turning less than ``smooth_angle`` over the corner
     window); one segmentation from there, and the two halves of that line, at both ends, are
-    joined back across the seam. A loop without a straight run is freeform.
+    joined back across the seam. A loop without a straight run is freeform. ``turns``: the
+    loop's ``_turns(pts, True, corner_window * l)``, where the caller has them.
     """
     q = pts[:-1]
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    turn, idx, _, _ = _turns(pts, True, o["corner_window"] * l)
+    turn, idx, _, _ = _turns(pts, True, o["corner_window"] * l) if turns is None else turns
     flat = turn < o["smooth_angle"]
     if not flat.any() or flat.all():
         return None
@@ -584,7 +632,12 @@ def _loop_pieces(pts: np.ndarray, o: dict, l: float) -> Optional[List[Piece]]:
 
 def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> List[Piece]:
     """The pieces of one path (see :func:`fit_path`), each with the vertices it fits."""
-    o = {**FIT_DEFAULTS, **options}
+    return _path_pieces(pts, closed, resolution, {**FIT_DEFAULTS, **options})
+
+
+def _path_pieces(pts: np.ndarray, closed: bool, resolution: int, o: dict) -> List[Piece]:
+    """:func:`path_pieces` with the options ``o`` complete (FIT_DEFAULTS merged in: a part's
+    paths share one dict)."""
     l = 2.0 / resolution
     tol, mx = o["fit_tol"] * l, o["fit_max"] * l
     pts = np.asarray(pts, dtype=np.float64)
@@ -602,13 +655,18 @@ def path_pieces(pts: np.ndarray, closed: bool, resolution: int, **options) -> Li
             return [(f, pts)]
     if not o["split"]:
         return [(_spline_fit(pts, closed, o["degree"]), pts)]
-    corners = corner_indices(pts, closed, o["corner_window"] * l, o["corner_angle"])
+    turns: Optional[Turns] = None
+    if closed and len(pts) >= 4:  # (the corner search's turns, which a loop's pieces reuse)
+        turns = _turns(pts, True, o["corner_window"] * l)
+        corners = _corners_of_turns(turns, True, o["corner_window"] * l, o["corner_angle"])
+    else:
+        corners = corner_indices(pts, closed, o["corner_window"] * l, o["corner_angle"])
     if closed:
         q = pts[:-1]
         if len(corners) == 0:
             # No corner: segment the loop as a chain from vertex 0, then again from the first
             # cut found (a real primitive boundary), so the seam does not split a primitive.
-            pieces = _loop_pieces(pts, o, l)
+            pieces = _loop_pieces(pts, o, l, turns)
             if pieces is not None:
                 return pieces
             return [(_spline_fit(pts, True, o["degree"]), pts)]
@@ -629,9 +687,11 @@ def piece_curve(piece: Piece) -> Curve:
     are valid by construction, so they skip the Curve checks (a part has hundreds)."""
     (kind, params, _), _ = piece
     if kind == "bspline":
+        # _spline_fit's parameters are a checked Curve's (fit_bspline builds one), and the
+        # junction merge only moves an end control point to a finite point: still valid
         p = dict(params)
         closed = bool(p.pop("_closed", False))
-        return Curve("bspline", p, closed)
+        return Curve._trusted("bspline", p, closed)
     f64 = np.float64
     if kind == "line":
         return Curve._trusted("line", {"start": np.asarray(params["start"], dtype=f64),

@@ -66,12 +66,24 @@ def _line_ok(pts: np.ndarray, tol: float, mx: float) -> bool:
     n = len(pts)
     if n <= _SMALL_LINE:
         return _line_ok_floats(pts.tolist(), tol, mx)
-    # Most long ranges tested fail (probes past a line's end), nearly always with a vertex
-    # far off the chord near the quarter points: those three (with the chord's ends), in
-    # floats, settle most of them for a fraction of the array code's cost (one vertex beyond
-    # mx fails the test).
-    if not _line_ok_floats(pts[[0, n // 4, n // 2, (3 * n) // 4, n - 1]].tolist(), np.inf, mx):
+    if not _line_ok_floats(pts[list(_line_samples(0, n))].tolist(), np.inf, mx):
         return False
+    return _line_ok_array(pts, tol, mx)
+
+
+def _line_samples(a: int, n: int) -> Tuple[int, int, int, int, int]:
+    """Where :func:`_line_ok` looks first on a long range of ``n`` vertices from ``a``.
+
+    Most long ranges tested fail (probes past a line's end), nearly always with a vertex far
+    off the chord near the quarter points: those three (with the chord's ends), in floats,
+    settle most of them for a fraction of the array code's cost (one vertex beyond mx fails
+    the test)."""
+    return a, a + n // 4, a + n // 2, a + (3 * n) // 4, a + n - 1
+
+
+def _line_ok_array(pts: np.ndarray, tol: float, mx: float) -> bool:
+    """:func:`_line_ok` in array code, on all vertices."""
+    n = len(pts)
     P = pts - pts[0]
     d = P[-1]
     L2 = float(d.dot(d))
@@ -99,7 +111,7 @@ def _line_ok_floats(p: List[List[float]], tol: float, mx: float) -> bool:
     L2 = dx * dx + dy * dy + dz * dz
     inv = 1.0 / L2 if L2 > 0 else 0.0
     mx2, total = mx * mx, 0.0
-    for x, y, z in p:
+    for x, y, z in p[1:]:  # (the first vertex is the chord's start: distance 0.0 exactly)
         px, py, pz = x - ax, y - ay, z - az
         t = (px * dx + py * dy + pz * dz) * inv
         t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
@@ -117,8 +129,20 @@ def _chord_plane(P: np.ndarray, e1: Vec3) -> Tuple[Vec3, Vec3]:
     (e1 x m), Python floats. ``m`` is the dominant direction of the offsets across the chord
     (a 2x2 eigenproblem in closed form), whose gram matrix comes from the 3x3 scatter matrix
     of the offsets (one array product, no per-vertex work)."""
-    u2, u3 = _perp_basis_floats(e1)
+    return _chord_plane_of_scatter(_scatter(P), e1)
+
+
+def _scatter(P: np.ndarray) -> Tuple[float, float, float, float, float, float]:
+    """The entries (s00, s01, s02, s11, s12, s22) of the 3x3 scatter matrix P^T P."""
     (s00, s01, s02), (_, s11, s12), (_, _, s22) = P.T.dot(P).tolist()
+    return s00, s01, s02, s11, s12, s22
+
+
+def _chord_plane_of_scatter(S: Tuple[float, float, float, float, float, float], e1: Vec3
+                            ) -> Tuple[Vec3, Vec3]:
+    """:func:`_chord_plane` from the offsets' scatter matrix entries ``S`` (:func:`_scatter`)."""
+    s00, s01, s02, s11, s12, s22 = S
+    u2, u3 = _perp_basis_floats(e1)
     w2 = (s00 * u2[0] + s01 * u2[1] + s02 * u2[2], s01 * u2[0] + s11 * u2[1] + s12 * u2[2],
           s02 * u2[0] + s12 * u2[1] + s22 * u2[2])
     w3 = (s00 * u3[0] + s01 * u3[1] + s02 * u3[2], s01 * u3[0] + s11 * u3[1] + s12 * u3[2],
@@ -130,35 +154,52 @@ def _chord_plane(P: np.ndarray, e1: Vec3) -> Tuple[Vec3, Vec3]:
     return m, _cross_floats(e1, m)  # (the normal = cp u3 - sp u2: out of the plane)
 
 
-def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Optional[_Fit]:
+def _size_bound(S: Tuple[float, float, float, float, float, float]) -> float:
+    """An upper bound of the largest |coordinate| of the offsets whose scatter is ``S``
+    (every x_k^2 <= sum_k x_k^2 = s00; the margin covers the sum's rounding for any range
+    this module fits), or 0.0 where the squares may have lost precision (under- or
+    overflow): the caller then takes the exact maximum."""
+    big = max(S[0], S[3], S[5])
+    if not 1e-280 < big < 1e280:
+        return 0.0
+    return math.sqrt(big) * (1.0 + 1e-9)
+
+
+def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf, arrays: bool = True) -> Optional[_Fit]:
     """Arc (or, for a loop back to its start, circle) through pts[0] and pts[-1]; see fit_arc.
     Returns None early when the residuals miss ``tol`` / ``mx`` (saves the angle checks).
 
     The hot path of the segmentation: scalars are Python floats (``math``), and the per-vertex
     work is a handful of NumPy calls (one projection, one rotation, the residuals, the angles).
+    ``arrays=False``: a short range's ``center``, ``normal`` and ``x_axis`` may come as float
+    tuples (the segmentation tests many ranges and keeps few; :func:`_with_arrays`).
     """
     n = len(pts)
     if n < 3:
         return None
     if n <= _SMALL_ARC:
-        got = _arc_fit_floats(pts, tol, mx)
+        got = _arc_fit_floats(pts, tol, mx, arrays)
         if got is not _NO_CHORD:
             return got
     a = pts[0]
     P = pts - a
     c0, c1, c2 = P[-1].tolist()
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    size = float(_MAX(np.abs(P), axis=None))
-    if not size > 0:
-        return None
+    S = _scatter(P)
+    # the largest |coordinate| only where a bound of it does not settle the tests below
+    size = _size_bound(S)
+    if not L > 1e-9 * size:
+        size = _exact_size(P)
+        if not size > 0:
+            return None
     if L > 1e-9 * size:
         e1 = (c0 / L, c1 / L, c2 / L)
-        m, nrm = _chord_plane(P, e1)
+        m, nrm = _chord_plane_of_scatter(S, e1)
         normal = np.array(nrm)
         # coordinates along the chord (x), across it in the plane (y) and out of it (h)
         x, y, h = np.array([e1, m, nrm]).dot(P.T)
         syy = float(y.dot(y))
-        if not syy > 1e-18 * size * size * n:
+        if not syy > 1e-18 * size * size * n and not _spread(syy, P, n):
             return None
         # Circle through (0, 0) and (L, 0): centre (L/2, k); algebraic residual is linear in k.
         w = x - L
@@ -224,58 +265,65 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf) -> Option
                    "angles": [0.0, end]}, res
 
 
-# Below this many vertices the arc fit runs on Python floats (measured crossover ~24).
-_SMALL_ARC = 24
+# Below this many vertices the arc fit runs on Python floats (measured crossover ~30-32,
+# counting its stop at the first vertex beyond mx).
+_SMALL_ARC = 30
 _NO_CHORD = object()  # the range returns to its start: the loop case, left to the array code
 
 
-def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
+def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float, arrays: bool = True):
     """:func:`_arc_fit` of a short range in Python floats (the same formulas, vertex by
     vertex; stops at the first vertex farther than ``mx``). Returns ``_NO_CHORD`` for a range
-    back to its start, which the array code handles."""
+    back to its start, which the array code handles; with ``arrays=False`` the 3-vectors of
+    the parameters are float tuples."""
     n = len(pts)
     P = pts - pts[0]
-    flat = P.ravel().tolist()
-    size = max(map(abs, flat))
-    c0, c1, c2 = flat[-3:]
+    c0, c1, c2 = P[-1].tolist()
     L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    if not size > 0:
-        return None
+    S = _scatter(P)
+    # the largest |coordinate| only where a bound of it does not settle the tests below
+    size = _size_bound(S)
     if not L > 1e-9 * size:
-        return _NO_CHORD
+        size = _exact_size(P)
+        if not size > 0:
+            return None
+        if not L > 1e-9 * size:
+            return _NO_CHORD
     e1 = (c0 / L, c1 / L, c2 / L)
-    m, normal = _chord_plane(P, e1)
-    # (x, y, h): along the chord, across it in the plane, out of the plane
-    YH = P.dot(np.array([[e1[0], m[0], normal[0]], [e1[1], m[1], normal[1]], [e1[2], m[2], normal[2]]])).tolist()
+    m, normal = _chord_plane_of_scatter(S, e1)
+    # along the chord (X), across it in the plane (Y), out of the plane (H)
+    X, Y, H = np.array((e1, m, normal)).dot(P.T).tolist()
     syy = num = 0.0
-    for x, y, _ in YH:
+    for x, y in zip(X, Y):
         syy += y * y
         num += y * (x * x - L * x + y * y)
-    if not syy > 1e-18 * size * size * n:
+    if not syy > 1e-18 * size * size * n and not _spread(syy, P, n):
         return None
     cx, cy = 0.5 * L, num / (2.0 * syy)
     radius = math.hypot(cx, cy)
     if not (math.isfinite(radius) and radius > 0):
         return None
+    # The first vertex, the chord's start, is at (0, 0, 0): residual 0.0 exactly (its
+    # distance from the centre is the radius's hypot) and angle step 0.0.
     mx2, total = mx * mx, 0.0
-    r2s = []
+    r2s = [0.0]
     th = lo = hi = 0.0
-    prev = None
-    for x, y, h in YH:
+    pi, tau, atan2, hypot = math.pi, 2.0 * math.pi, math.atan2, math.hypot
+    prev = atan2(Y[0] - cy, X[0] - cx)
+    for x, y, h in zip(X[1:], Y[1:], H[1:]):
         dx, dy = x - cx, y - cy
-        t = math.hypot(dx, dy) - radius
+        t = hypot(dx, dy) - radius
         r2 = h * h + t * t
         if r2 > mx2:
             return None
         total += r2
         r2s.append(r2)
-        ang = math.atan2(dy, dx)
-        if prev is not None:
-            th += (ang - prev + math.pi) % (2.0 * math.pi) - math.pi
-            if th < lo:  # (lo <= 0 <= hi: at most one of them moves)
-                lo = th
-            elif th > hi:
-                hi = th
+        ang = atan2(dy, dx)
+        th += (ang - prev + pi) % tau - pi
+        if th < lo:  # (lo <= 0 <= hi: at most one of them moves)
+            lo = th
+        elif th > hi:
+            hi = th
         prev = ang
     if total > tol * tol * n:
         return None
@@ -287,9 +335,33 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float):
         return None
     ax, ay, az = pts[0].tolist()
     center = (ax + cx * e1[0] + cy * m[0], ay + cx * e1[1] + cy * m[1], az + cx * e1[2] + cy * m[2])
-    x_axis = np.array([(ax - center[0]) / radius, (ay - center[1]) / radius, (az - center[2]) / radius])
-    return "arc", {"center": np.array(center), "normal": np.array(normal), "radius": radius,
-                   "x_axis": x_axis, "angles": [0.0, end]}, np.sqrt(np.array(r2s))
+    x_axis = ((ax - center[0]) / radius, (ay - center[1]) / radius, (az - center[2]) / radius)
+    if arrays:
+        center, normal, x_axis = np.array(center), np.array(normal), np.array(x_axis)
+    return "arc", {"center": center, "normal": normal, "radius": radius, "x_axis": x_axis,
+                   "angles": [0.0, end]}, np.sqrt(np.array(r2s))
+
+
+def _with_arrays(fit: _Fit) -> _Fit:
+    """An arc or circle fit with its ``center``, ``normal`` and ``x_axis`` as arrays (they
+    may be float tuples in a ``_arc_fit(..., arrays=False)`` result); other fits as they are."""
+    kind, p, res = fit
+    if kind not in ("arc", "circle") or type(p["center"]) is np.ndarray:
+        return fit
+    return kind, dict(p, center=np.array(p["center"]), normal=np.array(p["normal"]),
+                      x_axis=np.array(p["x_axis"])), res
+
+
+def _exact_size(P: np.ndarray) -> float:
+    """The largest |coordinate| of the offsets ``P``."""
+    return float(_MAX(np.abs(P), axis=None))
+
+
+def _spread(syy: float, P: np.ndarray, n: int) -> bool:
+    """The arc fits' test that the offsets spread across the chord, ``syy`` against the
+    exact size of the range (where its bound did not settle it)."""
+    size = _exact_size(P)
+    return syy > 1e-18 * size * size * n
 
 
 def _cross_floats(a, b) -> Tuple[float, float, float]:
@@ -380,8 +452,9 @@ def _kasa(x: np.ndarray, y: np.ndarray) -> Optional[Tuple[float, float, float]]:
     solved in Python floats (``np.linalg.solve`` costs more than the rest of the fit)."""
     n = len(x)
     xm, ym = float(_SUM(x)) / n, float(_SUM(y)) / n
-    M = np.stack([x - xm, y - ym])
-    z = np.einsum("ij,ij->j", M, M)
+    M = np.array([x - xm, y - ym])
+    z = M[0] * M[0]
+    z += M[1] * M[1]
     (sxx, sxy), (_, syy) = M.dot(M.T).tolist()
     sxz, syz = M.dot(z).tolist()
     got = _kasa_moments(sxx, sxy, syy, sxz, syz, float(_SUM(z)), float(n))
@@ -396,29 +469,44 @@ _SMALL_CIRCLE = 24
 _FALLBACK = object()
 
 
-def _plane_circle_floats(p: List[List[float]]):
-    """PCA plane and Kasa circle of a short list of points in Python floats: (centroid,
-    (u, v, n) frame, [(x, y, h)] plane coordinates, cx, cy, r2); None when the circle is
-    singular, ``_FALLBACK`` when the plane is not well defined (the array code decides)."""
-    k = len(p)
-    mx_ = sum(q[0] for q in p) / k
-    my_ = sum(q[1] for q in p) / k
-    mz_ = sum(q[2] for q in p) / k
-    Q = [(x - mx_, y - my_, z - mz_) for x, y, z in p]
-    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-    for x, y, z in Q:
-        c00 += x * x
-        c01 += x * y
-        c02 += x * z
-        c11 += y * y
-        c12 += y * z
-        c22 += z * z
-    frame = _frame_of_scatter(c00, c01, c02, c11, c12, c22)
-    if frame is None:
-        return _FALLBACK
-    u, v, nn = frame
-    X = [(x * u[0] + y * u[1] + z * u[2], x * v[0] + y * v[1] + z * v[2], x * nn[0] + y * nn[1] + z * nn[2])
-         for x, y, z in Q]
+# Up to this many points the PCA plane of _plane_circle_floats is found vertex by vertex;
+# beyond, one array call each for the centring, scatter matrix and projection is cheaper.
+_TINY_PLANE = 12
+
+
+def _plane_circle_floats(pts: np.ndarray):
+    """PCA plane and Kasa circle of a few points (k, 3): (centroid, (u, v, n) frame,
+    [(x, y, h)] plane coordinates, cx, cy, r2) as Python floats; None when the circle is
+    singular, ``_FALLBACK`` when the plane is not well defined (the array code decides).
+    The Kasa moments (third powers) are summed vertex by vertex."""
+    k = len(pts)
+    if k <= _TINY_PLANE:
+        p = pts.tolist()
+        c0 = (sum(q[0] for q in p) / k, sum(q[1] for q in p) / k, sum(q[2] for q in p) / k)
+        mx_, my_, mz_ = c0
+        Q = [(x - mx_, y - my_, z - mz_) for x, y, z in p]
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+        for x, y, z in Q:
+            c00 += x * x
+            c01 += x * y
+            c02 += x * z
+            c11 += y * y
+            c12 += y * z
+            c22 += z * z
+        frame = _frame_of_scatter(c00, c01, c02, c11, c12, c22)
+        if frame is None:
+            return _FALLBACK
+        u, v, nn = frame
+        X = [(x * u[0] + y * u[1] + z * u[2], x * v[0] + y * v[1] + z * v[2], x * nn[0] + y * nn[1] + z * nn[2])
+             for x, y, z in Q]
+    else:
+        c = _SUM(pts, axis=0) / k
+        Qa = pts - c
+        frame = _frame_of_scatter(*_scatter(Qa))
+        if frame is None:
+            return _FALLBACK
+        c0 = tuple(c.tolist())
+        X = list(zip(*np.array(frame).dot(Qa.T).tolist()))
     xm = sum(q[0] for q in X) / k
     ym = sum(q[1] for q in X) / k
     sxx = sxy = syy = sxz = syz = sz = 0.0
@@ -434,13 +522,13 @@ def _plane_circle_floats(p: List[List[float]]):
     got = _kasa_moments(sxx, sxy, syy, sxz, syz, sz, float(k))
     if got is None:
         return None
-    return (mx_, my_, mz_), frame, X, got[0] + xm, got[1] + ym, got[2]
+    return c0, frame, X, got[0] + xm, got[1] + ym, got[2]
 
 
 def _circle_fit_floats(pts: np.ndarray, q: np.ndarray):
     """:func:`_circle_fit` of a short loop in Python floats (``q``: the loop without its
     repeated last point); ``_FALLBACK`` when the array code should decide."""
-    got = _plane_circle_floats(q.tolist())
+    got = _plane_circle_floats(q)
     if got is None or got is _FALLBACK:
         return got
     c0, (u, v, nn), X, cx, cy, r2 = got
@@ -484,7 +572,7 @@ def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
         got = _circle_fit_floats(pts, q)
         if got is not _FALLBACK:
             return got
-    c0 = q.mean(axis=0)
+    c0 = _SUM(q, axis=0) / len(q)  # (q.mean(axis=0) without its wrappers)
     Q = q - c0
     frame = _pca_frame(Q)
     e1, e2, normal = frame[:, 0], frame[:, 1], frame[:, 2]
@@ -501,7 +589,7 @@ def _circle_fit(pts: np.ndarray) -> Optional[_Fit]:
     t = np.hypot(dx, dy) - radius
     res = np.sqrt(h * h + t * t)
     ang = np.arctan2(dy, dx)
-    turn = float(np.sum((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi))
+    turn = float(_SUM((ang[1:] - ang[:-1] + np.pi) % (2.0 * np.pi) - np.pi))
     if abs(turn) < np.pi:
         return None  # the loop does not wind around its centre
     center = c0 + cx * e1 + cy * e2
@@ -521,7 +609,7 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
     if len(pts) < 3:
         return None
     if len(pts) <= _SMALL_CIRCLE:
-        got = _plane_circle_floats(pts.tolist())
+        got = _plane_circle_floats(pts)
         if got is None:
             return None
         if got is not _FALLBACK:
@@ -529,7 +617,7 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
             if not (math.isfinite(cx) and math.isfinite(cy)):
                 return None
             return np.array([c0[i] + cx * u[i] + cy * v[i] for i in range(3)])
-    c0 = pts.mean(axis=0)
+    c0 = _SUM(pts, axis=0) / len(pts)  # (pts.mean(axis=0) without its wrappers)
     Q = pts - c0
     frame = _pca_frame(Q)
     X = Q @ frame[:, :2]
@@ -540,6 +628,17 @@ def _centre_2d_fit(pts: np.ndarray) -> Optional[np.ndarray]:
 
 
 Vec3 = Tuple[float, float, float]
+
+
+def _floats3(x) -> List[float]:
+    """A 3-vector parameter as Python floats (``np.asarray(x, float64).tolist()``, without
+    the conversion call for the fits' own float64 arrays)."""
+    if type(x) is np.ndarray and x.dtype == _F64:
+        return x.tolist()
+    return np.asarray(x, dtype=np.float64).tolist()
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _dot3(a: Vec3, b: Vec3) -> float:

@@ -398,3 +398,55 @@ def test_neighbouring_lines_exit_changes_no_result(pts, closed):
         assert np.array_equal(sa, sb)
         for key in fa[1]:
             assert np.allclose(np.asarray(fa[1][key], dtype=float), np.asarray(fb[1][key], dtype=float))
+
+
+# ---------------------------------------------------------------------- fast paths of the fits
+@given(chains(min_n=2, max_n=120), st.sampled_from([1.0, 1e-150, 1e150, 1e-300]))
+def test_size_bound_is_at_least_the_largest_coordinate_or_zero(p, scale):
+    from nervecore.primitive_fits import _scatter, _size_bound
+
+    P = (p - p[0]) * scale
+    bound = _size_bound(_scatter(P))
+    assert bound == 0.0 or bound >= float(np.abs(P).max())
+
+
+@given(chains(min_n=3, max_n=40), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
+def test_arc_fit_without_arrays_is_the_arc_fit_with_them(p, tols):
+    from nervecore.primitive_fits import _with_arrays
+
+    full, light = _arc_fit(p, *tols), _arc_fit(p, *tols, arrays=False)
+    assert (full is None) == (light is None)
+    if full is not None:
+        got = _with_arrays(light)
+        assert got[0] == full[0]
+        for k, v in full[1].items():
+            assert type(got[1][k]) is type(v)
+            np.testing.assert_array_equal(np.asarray(got[1][k]), np.asarray(v))
+        np.testing.assert_array_equal(got[2], full[2])
+
+
+@given(st.integers(0, 2**31), st.integers(3, 30), st.sampled_from([0.0, 0.1, 0.3]))
+def test_plane_circle_in_floats_and_with_array_products_agree(seed, n, noise):
+    import nervecore.primitive_fits as fitting
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, rng.uniform(0.5, 6.3), n)
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    r = rng.uniform(0.02, 0.8)
+    p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
+         + rng.normal(0, noise * L, (n, 3)))
+    saved = fitting._TINY_PLANE
+    try:
+        fitting._TINY_PLANE = 10**9
+        slow = fitting._plane_circle_floats(p)
+        fitting._TINY_PLANE = 0
+        fast = fitting._plane_circle_floats(p)
+    finally:
+        fitting._TINY_PLANE = saved
+    if slow is None or slow is fitting._FALLBACK or fast is None or fast is fitting._FALLBACK:
+        assert (slow is None, slow is fitting._FALLBACK) == (fast is None, fast is fitting._FALLBACK)
+        return
+    np.testing.assert_allclose(fast[0], slow[0], atol=1e-12)
+    np.testing.assert_allclose(np.array(fast[1]), np.array(slow[1]), atol=1e-9)
+    np.testing.assert_allclose(np.array(fast[2]), np.array(slow[2]), atol=1e-12)
+    np.testing.assert_allclose(fast[3:], slow[3:], atol=1e-9)
