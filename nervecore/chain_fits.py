@@ -15,6 +15,8 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
+from .primitive_fits import flat_arc
+
 __all__ = ["ChainFits"]
 
 _UNTESTED = object()  # a range the arc memo has no answer for yet
@@ -91,12 +93,8 @@ class ChainFits:
         return "line" if self._flat(fit[1]) else "arc"
 
     def _flat(self, params: dict) -> Optional[bool]:
-        """For an arc turning by at most flat_turn: does it bow from its chord by at most
-        mx (True: a line) or more (False: no primitive)? None for arcs that turn more."""
-        turn = abs(float(params["angles"][1]))
-        if turn > self.flat_turn:
-            return None
-        return float(params["radius"]) * (1.0 - math.cos(turn / 2.0)) <= self.mx
+        """:func:`nervecore.primitive_fits.flat_arc` with this chain's mx and flat_turn."""
+        return flat_arc(params, self.mx, self.flat_turn)
 
     def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:
         """A largest e (<= n - 1) with pts[s..e] passing the ``kind`` test: pts[s..e] passes

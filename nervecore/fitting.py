@@ -42,6 +42,7 @@ from .primitive_fits import (
     _line_samples,
     _ok,
     _with_arrays,
+    flat_arc,
 )
 
 __all__ = [
@@ -291,7 +292,7 @@ def _prim(pts: np.ndarray, tol: float, mx: float, flat_turn: float = FIT_DEFAULT
         return _chord(pts)
     arc = _arc_fit(pts, tol, mx)
     if arc is not None and arc[0] == "arc":
-        flat = _is_flat(arc[1], mx, flat_turn)
+        flat = flat_arc(arc[1], mx, math.radians(flat_turn))
         if flat is not None:
             return _chord(pts) if flat else None
     return arc
@@ -301,17 +302,6 @@ def _chord(pts: np.ndarray) -> _Fit:
     """The line fit pts[0] -> pts[-1] of an accepted piece (its residuals are not needed
     any more: zeros)."""
     return "line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))
-
-
-def _is_flat(params: dict, mx: float, turn_deg: float) -> Optional[bool]:
-    """For an arc turning by at most ``turn_deg``: does it bow from its chord by at most
-    ``mx`` (True) or more (False)? None for arcs that turn more."""
-    turn = abs(float(params["angles"][1] - params["angles"][0]))
-    if turn > math.radians(turn_deg):
-        return None
-    return float(params["radius"]) * (1.0 - math.cos(turn / 2.0)) <= mx
-
-
 
 
 

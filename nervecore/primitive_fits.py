@@ -182,16 +182,10 @@ def _arc_fit(pts: np.ndarray, tol: float = np.inf, mx: float = np.inf, arrays: b
         if got is not _NO_CHORD:
             return got
     a = pts[0]
-    P = pts - a
-    c0, c1, c2 = P[-1].tolist()
-    L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    S = _scatter(P)
-    # the largest |coordinate| only where a bound of it does not settle the tests below
-    size = _size_bound(S)
-    if not L > 1e-9 * size:
-        size = _exact_size(P)
-        if not size > 0:
-            return None
+    got = _chord_offsets(pts)
+    if got is None:
+        return None
+    P, (c0, c1, c2), L, S, size = got
     if L > 1e-9 * size:
         e1 = (c0 / L, c1 / L, c2 / L)
         m, nrm = _chord_plane_of_scatter(S, e1)
@@ -277,18 +271,12 @@ def _arc_fit_floats(pts: np.ndarray, tol: float, mx: float, arrays: bool = True)
     back to its start, which the array code handles; with ``arrays=False`` the 3-vectors of
     the parameters are float tuples."""
     n = len(pts)
-    P = pts - pts[0]
-    c0, c1, c2 = P[-1].tolist()
-    L = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    S = _scatter(P)
-    # the largest |coordinate| only where a bound of it does not settle the tests below
-    size = _size_bound(S)
+    got = _chord_offsets(pts)
+    if got is None:
+        return None
+    P, (c0, c1, c2), L, S, size = got
     if not L > 1e-9 * size:
-        size = _exact_size(P)
-        if not size > 0:
-            return None
-        if not L > 1e-9 * size:
-            return _NO_CHORD
+        return _NO_CHORD
     e1 = (c0 / L, c1 / L, c2 / L)
     m, normal = _chord_plane_of_scatter(S, e1)
     # along the chord (X), across it in the plane (Y), out of the plane (H)
@@ -350,6 +338,34 @@ def _with_arrays(fit: _Fit) -> _Fit:
         return fit
     return kind, dict(p, center=np.array(p["center"]), normal=np.array(p["normal"]),
                       x_axis=np.array(p["x_axis"])), res
+
+
+def flat_arc(params: dict, mx: float, turn: float) -> Optional[bool]:
+    """The flat-arc rule: for an arc turning by at most ``turn`` radians, does it bow from its
+    chord by at most ``mx`` (True: a line) or more (False: no primitive)? None for arcs that
+    turn more (a real arc)."""
+    angle = abs(float(params["angles"][1] - params["angles"][0]))
+    if angle > turn:
+        return None
+    return float(params["radius"]) * (1.0 - math.cos(angle / 2.0)) <= mx
+
+
+def _chord_offsets(pts: np.ndarray):
+    """What both arc fits start from: the offsets ``P`` from the first vertex, the chord
+    (P's last row, as floats), its length, the offsets' scatter (:func:`_scatter`) and their
+    size for the degeneracy tests - a bound of the largest |coordinate|, the exact maximum
+    only where the bound does not settle whether there is a chord. None when all the
+    vertices coincide."""
+    P = pts - pts[0]
+    c = tuple(P[-1].tolist())
+    L = math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+    S = _scatter(P)
+    size = _size_bound(S)
+    if not L > 1e-9 * size:
+        size = _exact_size(P)
+        if not size > 0:
+            return None
+    return P, c, L, S, size
 
 
 def _exact_size(P: np.ndarray) -> float:
