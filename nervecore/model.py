@@ -38,6 +38,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .grid import NerveGrid, cube_index, lower_neighbour_occupied
+from .input_policy import DEFAULT_VOXEL, voxel_representatives
 from .metrics import surface_mask
 from .transform import Normalization, normalization_for
 
@@ -88,6 +89,8 @@ class ModelConfig:
     the second form, and without it a shared encoder cannot place the edge point inside its
     cube); ``"point"`` feeds only (neighbour - point) * r (3 channels, the paper's text).
     ``separate_encoders`` gives each decoder its own encoder, as the authors' three networks.
+    ``input_voxel``: the input policy (:mod:`nervecore.input_policy`): every cloud, in training
+    and use, is thinned to one point per voxel of ``input_voxel`` cube edges (0 = off).
     """
 
     resolution: int = 32
@@ -102,6 +105,7 @@ class ModelConfig:
     learning_rate: float = 5e-4
     threshold: float = 0.5
     extent: float = 0.9
+    input_voxel: float = DEFAULT_VOXEL
 
     def __post_init__(self) -> None:
         for name in ("resolution", "width", "k", "point_layers", "conv_layers", "decoder_layers"):
@@ -118,6 +122,10 @@ class ModelConfig:
             if not lo < v <= hi:
                 raise ValueError(f"model config: {name} must lie in ({lo}, {hi}], got {v!r}")
             object.__setattr__(self, name, v)
+        v = float(self.input_voxel)
+        if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            raise ValueError(f"model config: input_voxel must lie in [0, 1] cube edges, got {self.input_voxel!r}")
+        object.__setattr__(self, "input_voxel", v)
         for name in ("negative_slope", "learning_rate"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0 or (name == "learning_rate" and v == 0):
@@ -351,9 +359,12 @@ def check_points(points, name: str = "points") -> np.ndarray:
 def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalization] = None) -> NetworkInputs:
     """Normalise a raw cloud (bbox centre, longest side to [-extent, extent]) and build the inputs.
 
-    kNN uses a KD-tree over the cloud and includes each point itself (its row is zero in
-    the (neighbour - point) channels); clouds with fewer than k points repeat neighbours,
-    which the max over neighbours ignores. ``transform`` overrides the normalisation.
+    The normalised cloud first goes through the input policy (one point per voxel of
+    ``config.input_voxel`` cube edges, :func:`nervecore.input_policy.voxel_representatives`),
+    so density, duplicates and size do not change what the network sees; ``points`` of the
+    result are the kept points. kNN uses a KD-tree over the cloud and includes each point itself
+    (its row is zero in the (neighbour - point) channels); clouds with fewer than k points repeat
+    neighbours, which the max over neighbours ignores. ``transform`` overrides the normalisation.
     """
     pts = check_points(points)
     if transform is None:
@@ -362,6 +373,8 @@ def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalizatio
     if np.abs(g).max() > 1.0:
         raise ValueError("points leave the grid [-1, 1]^3 under the given transform")
     r = config.resolution
+    if config.input_voxel > 0:
+        g = g[voxel_representatives(g, config.input_voxel * 2.0 / r)]
     k_eff = min(config.k, len(g))
     _, nn = cKDTree(g).query(g, k=k_eff)
     nn = np.asarray(nn, dtype=np.int64).reshape(len(g), k_eff)
@@ -474,6 +487,9 @@ class Model:
         self.seed = int(seed)
         self.epochs_trained = 0
         self.steps_trained = 0
+        self.epoch_step = 0  # steps done in the current, unfinished epoch (mid-epoch checkpoints)
+        self.ema: Optional[Dict[str, np.ndarray]] = None  # exponential moving average of the weights
+        self.ema_decay = 0.0
         self._build(weights if weights is not None else init_weights(config, self.seed))
 
     # -- backend hooks ---------------------------------------------------------------
@@ -546,6 +562,7 @@ class Model:
         shuffle: bool = True,
         progress: Optional[Callable[[int, int, Dict[str, float]], None]] = None,
         cache: bool = False,
+        ema_decay: Optional[float] = None,
     ) -> List[float]:
         """Train with Adam (batch 1); returns the mean total loss of each epoch.
 
@@ -556,7 +573,16 @@ class Model:
         called after every step (total is None when unknown). ``cache`` keeps the prepared
         inputs in memory between epochs (kNN and GT encoding run once per shape). A
         ``samples.set_epoch(n)`` method, if any, is called before each epoch (n = epochs trained).
+
+        Resumable mid-epoch: ``epoch_step`` counts the steps done in the current epoch (saved in
+        checkpoints); an unfinished epoch continues with the rest of the same shuffled order.
+        ``ema_decay`` (e.g. 0.999) keeps ``self.ema``, an exponential moving average of the
+        weights updated after every step (the first step starts it at the weights).
         """
+        if ema_decay is not None:
+            if not 0.0 <= float(ema_decay) < 1.0:
+                raise ValueError(f"ema_decay must lie in [0, 1), got {ema_decay!r}")
+            self.ema_decay = float(ema_decay)
         if isinstance(epochs, bool) or not isinstance(epochs, (int, np.integer)) or epochs < 0:
             raise ValueError(f"epochs must be a non-negative int, got {epochs!r}")
         if epochs > 1 and iter(samples) is samples:
@@ -571,9 +597,12 @@ class Model:
             if shuffle and total is not None and hasattr(samples, "__getitem__"):
                 rng = np.random.default_rng([self.seed, self.epochs_trained])
                 order = rng.permutation(total)
-            items = (samples[int(i)] for i in order) if order is not None else iter(samples)
+            start = self.epoch_step
+            if start and order is None:
+                raise ValueError("resuming mid-epoch needs an indexable training set (len and [])")
+            items = (samples[int(i)] for i in order[start:]) if order is not None else iter(samples)
             losses = []
-            for step, sample in enumerate(items):
+            for step, sample in enumerate(items, start):
                 key = int(order[step]) if order is not None else step
                 if cache and key in prepared:
                     inputs, targets = prepared[key]
@@ -583,14 +612,37 @@ class Model:
                         prepared[key] = (inputs, targets)
                 parts = self._train_step(inputs, targets)
                 self.steps_trained += 1
+                self.epoch_step = step + 1
+                if self.ema_decay > 0:
+                    self._update_ema()
                 losses.append(parts["loss"])
                 if progress is not None:
                     progress(step + 1, total, parts)
-            if not losses:
+            if not losses and not start:
                 raise ValueError("fit got no training samples")
             self.epochs_trained += 1
-            history.append(float(np.mean(losses)))
+            self.epoch_step = 0
+            history.append(float(np.mean(losses)) if losses else float("nan"))
         return history
+
+    def _update_ema(self) -> None:
+        w = self._get_weights()
+        if self.ema is None:
+            self.ema = {n: np.array(v, dtype=np.float32) for n, v in w.items()}
+            return
+        d = np.float32(self.ema_decay)
+        for n, v in w.items():
+            e = self.ema[n]
+            e *= d
+            e += (np.float32(1.0) - d) * np.asarray(v, dtype=np.float32)
+
+    def save_ema(self, path: str | os.PathLike) -> Optional[Path]:
+        """Write the weight average (see ``fit(ema_decay=...)``) as a weights file; None if none."""
+        if self.ema is None:
+            return None
+        extra = {"backend": self.backend, "seed": self.seed, "epochs_trained": self.epochs_trained,
+                 "steps_trained": self.steps_trained, "epoch_step": self.epoch_step, "ema_decay": self.ema_decay}
+        return write_weights(path, self.config, self.ema, None, extra)
 
     def save(self, path: str | os.PathLike, optimizer: bool = False) -> Path:
         """Write the weights and config to one file at exactly ``path`` (atomic).
@@ -599,7 +651,10 @@ class Model:
         to resume training from); :func:`load_model` reads both kinds.
         """
         opt = self._get_optimizer_state() if optimizer else None
-        extra = {"backend": self.backend, "seed": self.seed, "epochs_trained": self.epochs_trained, "steps_trained": self.steps_trained}
+        extra = {"backend": self.backend, "seed": self.seed, "epochs_trained": self.epochs_trained,
+                 "steps_trained": self.steps_trained}
+        if optimizer and self.epoch_step:
+            extra["epoch_step"] = self.epoch_step
         return write_weights(path, self.config, self.get_weights(), opt, extra)
 
     def __repr__(self) -> str:
@@ -705,5 +760,6 @@ def load_model(backend: str, weights: Optional[str | os.PathLike] = None) -> Mod
     model.epochs_trained = int(extra.get("epochs_trained", 0))
     model.steps_trained = int(extra.get("steps_trained", 0))
     if opt:
+        model.epoch_step = int(extra.get("epoch_step", 0))
         model._set_optimizer_state(opt)
     return model

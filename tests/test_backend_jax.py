@@ -6,6 +6,7 @@ width 8) whose compiled functions JAX caches across models of one configuration.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import subprocess
 import sys
@@ -150,7 +151,8 @@ def test_padding_changes_nothing():
 def test_clouds_in_one_bucket_reuse_the_compiled_functions():
     model = tiny(resolution=8, seed=5)
     a, b = box_shape(1100, seed=11), box_shape(1250, seed=12)  # both pad to 1280 points
-    xa, xb = prepare_inputs(a.points, model.config), prepare_inputs(b.points, model.config)
+    cfg = dataclasses.replace(model.config, input_voxel=0.0)  # keep every point: sizes as chosen
+    xa, xb = prepare_inputs(a.points, cfg), prepare_inputs(b.points, cfg)
     assert njax.point_bucket(xa.num_points) == njax.point_bucket(xb.num_points)
     assert njax.cube_bucket(xa.mask_o.sum(), 8) == njax.cube_bucket(xb.mask_o.sum(), 8)
     mask = np.zeros((8, 8, 8), bool)

@@ -173,8 +173,10 @@ def test_prepare_inputs_shapes_and_masks():
     pts, _ = box_shape(3000)
     x = prepare_inputs(pts, small)
     r = small.resolution
-    assert x.features.shape == (3000, 8, 6) and x.features.dtype == np.float32
-    assert x.cube.shape == (3000,) and x.cube.min() >= 0 and x.cube.max() < r**3
+    n = x.num_points  # after the input policy: one point per l/4 voxel
+    assert 0 < n <= 3000
+    assert x.features.shape == (n, 8, 6) and x.features.dtype == np.float32
+    assert x.cube.shape == (n,) and x.cube.min() >= 0 and x.cube.max() < r**3
     assert x.mask_o.shape == (r, r, r) and x.mask_o.dtype == bool
     # Normalised as the paper: bbox centre at 0, longest side spanning [-0.9, 0.9].
     assert np.allclose(x.points.min(0)[0], -0.9) and np.allclose(x.points.max(0)[0], 0.9)
@@ -193,7 +195,7 @@ def test_prepare_inputs_shapes_and_masks():
 
 def test_point_only_features():
     pts, _ = box_shape(500)
-    x = prepare_inputs(pts, ModelConfig(resolution=16, width=8, input_features="point", k=4))
+    x = prepare_inputs(pts, ModelConfig(resolution=16, width=8, input_features="point", k=4, input_voxel=0))
     assert x.features.shape == (500, 4, 3)
 
 
@@ -315,7 +317,9 @@ def test_inputs_of_any_cloud(n, kind, seed, scale):
     pts = pts * scale + 3.0
     x = prepare_inputs(pts, small)
     r = small.resolution
-    assert x.features.shape == (len(pts), small.k, 6) and np.all(np.isfinite(x.features))
+    unique = len(np.unique(x.transform.to_grid(pts), axis=0))
+    assert 1 <= x.num_points <= unique  # the input policy merges duplicates, never adds points
+    assert x.features.shape == (x.num_points, small.k, 6) and np.all(np.isfinite(x.features))
     assert np.abs(x.points).max() <= 0.9 + 1e-9
     flat_mask = x.mask_o.ravel()
     assert np.all(flat_mask[x.cube])  # every point's cube is in M_o

@@ -53,14 +53,53 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--val-pipeline", action="store_true",
                    help="validate the whole pipeline (refinement, parametric curves: nervecore.evaluation) "
                         "instead of the raw PWL graph of the predicted grid")
-    p.add_argument("--augment", choices=("none", "scan"), default=None,
-                   help="scan: every epoch, each shape keeps 4096-32768 random points and half get noise up to "
-                        "l/2 (the paper's stress tests; incompatible with --cache). Default: none, or the "
-                        "resumed run's choice")
+    p.add_argument("--augment", type=_augment_list, default=None, metavar="LIST",
+                   help="comma-separated: scan = every epoch, each shape keeps 4096-32768 random points and half "
+                        "get noise up to l/2 (the paper's stress tests); symmetry = one of the 48 signed axis "
+                        "permutations per shape and epoch (exact grid symmetries); none. Both are incompatible "
+                        "with --cache. Default: none, or the resumed run's choice")
+    p.add_argument("--init", default=None, metavar="WEIGHTS",
+                   help="start a new run from these weights (any weights or checkpoint file; its architecture, a "
+                        "fresh optimizer with --lr); e.g. fine-tune the packaged model")
+    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=0, metavar="STEPS",
+                   help="also write checkpoint.npz every STEPS steps inside an epoch; --resume continues from "
+                        "the same step of the same shuffled epoch (default: only at epoch ends)")
+    p.add_argument("--keep-epochs", dest="keep_epochs", action="store_true",
+                   help="also keep each epoch's weights as model-eNNN.npz (and ema-eNNN.npz), to pick one later")
+    p.add_argument("--ema", type=float, default=None, metavar="DECAY",
+                   help="keep an exponential moving average of the weights (e.g. 0.999), written as ema.npz "
+                        "with every checkpoint (default: none, or the resumed run's choice)")
     p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
+
+
+_AUGMENTS = ("none", "scan", "symmetry")
+
+
+def _augment_list(text: str) -> str:
+    parts = [p.strip() for p in str(text).split(",") if p.strip()]
+    bad = [p for p in parts if p not in _AUGMENTS]
+    if bad or not parts:
+        raise argparse.ArgumentTypeError(f"unknown augmentation {', '.join(bad) or repr(text)}; "
+                                         f"choose from {', '.join(_AUGMENTS)} (comma-separated)")
+    parts = [p for p in parts if p != "none"]
+    return ",".join(p for p in _AUGMENTS if p in parts) or "none"
+
+
+def make_augment(spec: str, resolution: int):
+    """The training augmentation of an ``--augment`` list (None for 'none'); symmetry first,
+    so the scan variation's noise is drawn in the moved frame."""
+    from nervecore.data import AxisSymmetry, Compose, ScanVariation
+
+    steps = []
+    parts = spec.split(",")
+    if "symmetry" in parts:
+        steps.append(AxisSymmetry())
+    if "scan" in parts:
+        steps.append(ScanVariation(resolution=resolution))
+    return Compose(tuple(steps)) if steps else None
 
 
 def _shared_dir() -> Path:
@@ -135,14 +174,14 @@ def validate_pipeline(model, shapes: List[tuple]) -> Dict[str, object]:
 class _Progress:
     """tqdm when installed, else one rewritten stderr line; silent when disabled."""
 
-    def __init__(self, total: Optional[int], desc: str, enabled: bool) -> None:
-        self.enabled, self.total, self.desc, self.n, self.t0 = enabled, total, desc, 0, time.perf_counter()
+    def __init__(self, total: Optional[int], desc: str, enabled: bool, initial: int = 0) -> None:
+        self.enabled, self.total, self.desc, self.n, self.t0 = enabled, total, desc, initial, time.perf_counter()
         self.bar = None
         if enabled:
             try:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=total, desc=desc, unit="shape", leave=True, file=sys.stderr)
+                self.bar = tqdm(total=total, desc=desc, unit="shape", leave=True, file=sys.stderr, initial=initial)
             except ImportError:
                 pass
 
@@ -223,23 +262,36 @@ def run(args: argparse.Namespace) -> int:
     else:
         if ckpt.exists() or log.exists():
             raise UsageError(f"{out} already holds a run; continue it with --resume or choose another --out")
-        model = create_model(args.backend, seed=args.seed, **arch)
+        if args.init:
+            model = _init_model(args, arch)
+        else:
+            model = create_model(args.backend, seed=args.seed, **arch)
         out.mkdir(parents=True, exist_ok=True)
         _write_json(cfg_path, {
             "backend": args.backend, "seed": args.seed, "data": str(data), "shapes": len(dataset),
             "augment": args.augment or "none",
             "validation": str(val_dir) if val_dir else None, "model": model.config.to_dict(),
+            "init": str(args.init) if args.init else None, "ema": args.ema,
         })
+    previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
     if args.augment is None:  # a resumed run keeps its augmentation
-        previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
         args.augment = previous.get("augment") or "none"
-    if args.augment == "scan":
-        if args.cache:
-            raise UsageError("--augment scan draws new points every epoch; it cannot be combined with --cache")
-        from nervecore.data import ScanVariation
+    if args.ema is None:
+        args.ema = previous.get("ema")
+    if args.ema is not None and not 0.0 < args.ema < 1.0:
+        raise UsageError(f"--ema must lie in (0, 1), got {args.ema}")
+    if args.checkpoint_every < 0:
+        raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
+    ema_path = out / "ema.npz"
+    if args.ema and args.resume and ema_path.is_file():
+        from nervecore.model import read_weights
 
+        model.ema = read_weights(ema_path)[1]
+    if args.augment != "none":
+        if args.cache:
+            raise UsageError(f"--augment {args.augment} draws new variations every epoch; it cannot be combined with --cache")
         # Model.fit calls dataset.set_epoch before every epoch: new, reproducible variations.
-        dataset.augment = ScanVariation(resolution=model.config.resolution)
+        dataset.augment = make_augment(args.augment, model.config.resolution)
     val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
     if not args.quiet:
         print(f"training {model!r} on {len(dataset)} shapes from {data}; "
@@ -249,16 +301,20 @@ def run(args: argparse.Namespace) -> int:
     samples = _Cached(dataset, model, cache) if cache is not None else dataset
     while model.epochs_trained < args.epochs:
         epoch = model.epochs_trained + 1
-        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet)
+        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet, initial=model.epoch_step)
         parts: List[Dict[str, float]] = []
 
         def progress(step, total, p, bar=bar, parts=parts):
             parts.append(p)
             bar.update(p)
+            if args.checkpoint_every and step % args.checkpoint_every == 0 and step < (total or step + 1):
+                model.save(ckpt, optimizer=True)
+                if args.ema:
+                    model.save_ema(ema_path)
 
         t0 = time.perf_counter()
         try:
-            model.fit(samples, epochs=1, progress=progress)
+            model.fit(samples, epochs=1, progress=progress, ema_decay=args.ema or None)
         finally:
             bar.close()
         row = {"epoch": epoch, "seconds": round(time.perf_counter() - t0, 3), "steps": model.steps_trained}
@@ -266,6 +322,12 @@ def run(args: argparse.Namespace) -> int:
             row[key] = float(np.mean([p[key] for p in parts]))
         model.save(ckpt, optimizer=True)
         model.save(final)
+        if args.ema:
+            model.save_ema(ema_path)
+        if args.keep_epochs:
+            model.save(out / f"model-e{epoch:03d}.npz")
+            if args.ema:
+                model.save_ema(out / f"ema-e{epoch:03d}.npz")
         if val_shapes:
             t1 = time.perf_counter()
             row["val"] = (validate_pipeline if args.val_pipeline else validate)(model, val_shapes)
@@ -279,6 +341,24 @@ def run(args: argparse.Namespace) -> int:
             print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
     print(final)
     return 0
+
+
+def _init_model(args, arch: dict):
+    """A new run's model from ``--init`` weights: their architecture (flags must agree), the
+    given learning rate, a fresh optimizer and counters."""
+    import dataclasses
+
+    from nervecore.cli import UsageError
+    from nervecore.model import _backend_class, read_weights
+
+    config, weights, _, _ = read_weights(args.init)
+    clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k != "learning_rate" and getattr(config, k) != v}
+    if clash:
+        what = ", ".join(f"{k}={v} (--init weights: {c})" for k, (v, c) in clash.items())
+        raise UsageError(f"--init: options differ from the weights' architecture: {what}")
+    if "learning_rate" in arch:
+        config = dataclasses.replace(config, learning_rate=arch["learning_rate"])
+    return _backend_class(args.backend)(config, seed=args.seed, weights=weights)
 
 
 class _Cached:

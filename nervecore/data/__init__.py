@@ -13,7 +13,7 @@ it is imported only when a function needs it.
     for sample in Dataset("data/synth", resolution=32): sample.points, sample.curves, sample.grid
 """
 
-from .augment import Compose, Noise, Normalize, Resample, Rotate, ScanVariation, augment, random_rotation
+from .augment import AxisSymmetry, Compose, Noise, Normalize, Resample, Rotate, ScanVariation, augment, random_rotation
 from .brep import BRepOptions, shape_from_brep
 from .dataset import Dataset, Sample, build, build_one, plan
 from .readers import from_abc, from_step, load_sample, read_points, save_sample, write_points
@@ -31,6 +31,7 @@ __all__ = [
     "Rotate",
     "Sample",
     "ScanVariation",
+    "AxisSymmetry",
     "Shape",
     "augment",
     "build",

@@ -4,7 +4,9 @@
   (the paper uses l/4 and l/2);
 * :class:`Resample`: keep N points (the paper: 16384, 8192, 4096);
 * :class:`Rotate`: a uniformly random rotation, then points and curves re-normalised together;
-* :class:`Normalize`: only the re-normalisation (for files whose curves leave the grid).
+* :class:`Normalize`: only the re-normalisation (for files whose curves leave the grid);
+* :class:`AxisSymmetry`: one of the 48 signed axis permutations, exact symmetries of the NerVE
+  grid (:mod:`nervecore.symmetry`), so the GT grid of the result is the moved GT grid.
 
 Each step is a small frozen object called as ``step(shape, rng)``; :class:`Compose` chains
 them and :func:`augment` runs a chain from a seed, so the same seed gives the same sample.
@@ -21,7 +23,8 @@ from ..grid import cube_size
 from ..transform import Normalization
 from .shape import Shape, normalize_together
 
-__all__ = ["Noise", "Resample", "Rotate", "Normalize", "Compose", "augment", "random_rotation"]
+__all__ = ["Noise", "Resample", "Rotate", "Normalize", "AxisSymmetry", "ScanVariation", "Compose", "augment",
+           "random_rotation"]
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,38 @@ class Rotate:
             transform=transform,
             rotation=rot @ r0,
         )
+
+
+@dataclass(frozen=True)
+class AxisSymmetry:
+    """Map points, normals and curves by a signed axis permutation drawn uniformly from the 48
+    (``index`` fixes one: 0 is the identity, see :func:`nervecore.symmetry.signed_permutations`).
+
+    Shapes are bounding-box centred, so the result needs no re-normalisation and its GT grid is
+    exactly the moved grid of the original; ``transform`` and ``rotation`` are updated so
+    ``shape_to_source`` still maps back.
+    """
+
+    index: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        if self.index is not None and not 0 <= int(self.index) < 48:
+            raise ValueError(f"axis symmetry index must be in 0..47, got {self.index}")
+
+    def __call__(self, shape: Shape, rng: np.random.Generator) -> Shape:
+        from ..symmetry import signed_permutations
+
+        i = int(rng.integers(0, 48)) if self.index is None else int(self.index)
+        m = signed_permutations()[i]
+        if i == 0:
+            return shape
+        pts = (shape.points.astype(np.float64) @ m.T).astype(np.float32)
+        normals = None if shape.normals is None else (shape.normals.astype(np.float64) @ m.T).astype(np.float32)
+        old = shape.transform
+        transform = Normalization(center=m @ old.center, scale=old.scale)
+        r0 = np.eye(3) if shape.rotation is None else shape.rotation
+        return shape.replace(points=pts, normals=normals, curves=[np.asarray(c, np.float64) @ m.T for c in shape.curves],
+                             transform=transform, rotation=m @ r0)
 
 
 @dataclass(frozen=True)
