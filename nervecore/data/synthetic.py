@@ -25,14 +25,23 @@ from .shape import Shape
 
 __all__ = ["synthetic_shape", "synthetic_solid", "FAMILIES"]
 
-#: Part families and how often each is drawn (ABC: mostly prismatic, many thin parts).
+#: Part families and how often each is drawn. The first six are prismatic (ABC is mostly
+#: prismatic); the last five add what real parts have and the first six lack: sheet metal
+#: with tangent bends, turned parts with grooves and blended steps, free-form lofts whose sharp
+#: edges are B-splines, heavily filleted parts (tangent transitions that must not be labelled)
+#: with pins, and plates with patterns of small holes (0.5-2 cube edges at 32^3).
 FAMILIES = {
-    "plate": 0.34,
-    "bracket": 0.14,
-    "block": 0.16,
-    "revolved": 0.14,
-    "primitives": 0.10,
-    "sketch": 0.12,
+    "plate": 0.16,
+    "bracket": 0.08,
+    "block": 0.08,
+    "revolved": 0.06,
+    "primitives": 0.06,
+    "sketch": 0.08,
+    "sheet": 0.14,
+    "turned": 0.10,
+    "freeform": 0.08,
+    "blended": 0.08,
+    "perforated": 0.08,
 }
 
 MAX_VARIATIONS = 12
@@ -86,6 +95,10 @@ def synthetic_solid(seed: int) -> Tuple[object, str, int]:
             return solid, family, variation
         except _Failed:
             continue
+        except ValueError as exc:  # a random range that closed up (numpy: high < low): next variation
+            if "high - low" in str(exc):
+                continue
+            raise
         except Exception as exc:  # OpenCascade raises Standard_Failure subclasses
             if type(exc).__module__.startswith("OCP"):
                 continue
@@ -734,6 +747,309 @@ def _spline_outline(rng, length: float, width: float) -> Tuple[list, np.ndarray]
     return edges, np.array(approx)
 
 
+# ----------------------------------------------------------------------------- families for generalisation
+
+
+def _small_radius(rng, lo_cubes: float = 0.25, hi_cubes: float = 1.0, length: float = 100.0) -> float:
+    """A hole radius of ``lo_cubes``-``hi_cubes`` cube edges of a 32^3 grid (diameter 0.5-2 cubes)
+    for a part whose longest side is about ``length`` (a cube edge is about length / 28.8)."""
+    cube = length / 28.8
+    return float(rng.uniform(lo_cubes, hi_cubes) * cube)
+
+
+def _thin_profile(centre: np.ndarray, t: float) -> Tuple[np.ndarray, list]:
+    """The closed polygon of a strip of thickness ``t`` around an open 2D polyline ``centre``
+    (mitred corners) and, per interior vertex, (inner vertex index, outer vertex index)."""
+    c = np.asarray(centre, dtype=np.float64)
+    n = len(c)
+    seg = np.diff(c, axis=0)
+    seg /= np.linalg.norm(seg, axis=1, keepdims=True)
+    normals = np.stack([-seg[:, 1], seg[:, 0]], 1)  # left of each segment
+    left, right = [], []
+    for i in range(n):
+        if i == 0:
+            off = normals[0]
+        elif i == n - 1:
+            off = normals[-1]
+        else:
+            m = normals[i - 1] + normals[i]
+            m /= np.linalg.norm(m)
+            off = m / max(float(m @ normals[i]), 0.2)
+        left.append(c[i] + off * t / 2)
+        right.append(c[i] - off * t / 2)
+    poly = np.array(left + right[::-1])
+    bends = []
+    for i in range(1, n - 1):
+        turn = seg[i - 1, 0] * seg[i, 1] - seg[i - 1, 1] * seg[i, 0]
+        li, ri = i, 2 * n - 1 - i
+        bends.append((li, ri) if turn > 0 else (ri, li))  # a left turn: the left side is inside
+    return poly, bends
+
+
+def _sheet(rng) -> object:
+    """Sheet metal: a strip 1-4 % of the part thick, bent 1-4 times with tangent inner and outer
+    radii (smooth bends: hard negatives), extruded, with holes and notches through its flanges."""
+    t = rng.uniform(1.0, 4.0)
+    width = rng.uniform(30, 100)
+    nb = int(rng.integers(1, 5))
+    if rng.random() < 0.5:  # short flanges (lips) round one long web: a thin part overall
+        width = max(width, 50.0)
+        lips = True
+    else:
+        lips = False
+    pts = [np.zeros(2)]
+    ang = 0.0
+    main = int(rng.integers(0, nb + 1))
+    for i in range(nb + 1):
+        if lips:
+            length = rng.uniform(70, 100) if i == main else rng.uniform(4, 12)
+        else:
+            length = rng.uniform(20, 70) if i in (0, nb) else rng.uniform(15, 60)
+        pts.append(pts[-1] + length * np.array([math.cos(ang), math.sin(ang)]))
+        turns = [90, -90] if lips else [90, 90, 90, -90, 60, -60, 120, 45]
+        ang += math.radians(float(rng.choice(turns)))
+    centre = np.array(pts)
+    poly, bends = _thin_profile(centre, t)
+    if len(poly) < 4 or not np.all(np.isfinite(poly)):
+        raise _Failed("degenerate sheet profile")
+    p3 = [(x, 0.0, z) for x, z in poly]
+    face = _face([_edge(p3[i], p3[(i + 1) % len(p3)]) for i in range(len(p3))])
+    solid = _prism(face, (0, width, 0))
+    if rng.random() < 0.85:  # bend radii: inner r, outer r + t, so both faces stay tangent
+        r_in = t * rng.uniform(0.5, 2.0)
+        inner_pts = [poly[i] for i, _ in bends]
+        outer_pts = [poly[o] for _, o in bends]
+        near = lambda m, q: abs(m[0] - q[0]) < 1e-6 and abs(m[2] - q[1]) < 1e-6  # noqa: E731
+        inner = _lines_along(solid, 1, lambda m: any(near(m, q) for q in inner_pts))
+        outer = _lines_along(solid, 1, lambda m: any(near(m, q) for q in outer_pts))
+        solid = _fillet(solid, inner, r_in)
+        solid = _fillet(solid, outer, r_in + t)
+    # holes and slots through the flat flanges, along each flange's normal
+    for _ in range(int(rng.integers(1, 7))):
+        i = int(rng.integers(0, len(centre) - 1))
+        a, b = centre[i], centre[i + 1]
+        d = (b - a) / np.linalg.norm(b - a)
+        n2 = np.array([-d[1], d[0]])
+        seg_len = float(np.linalg.norm(b - a))
+        big = 0.2 * min(seg_len, width)
+        r = _small_radius(rng, 0.25, 1.2) if rng.random() < 0.6 or big <= 2.0 else rng.uniform(2.0, big)
+        margin = r + 3 * t + 2
+        if seg_len < 2 * margin or width < 2 * (r + 2):
+            continue
+        u = rng.uniform(margin, seg_len - margin)
+        y = rng.uniform(r + 2, width - r - 2)
+        p = a + d * u - n2 * 2 * t
+        axis = (float(n2[0]), 0.0, float(n2[1]))
+        solid = _cut(solid, _cylinder((p[0], y, p[1]), r, 4 * t, axis=axis))
+    if rng.random() < 0.4:  # a notch out of a free edge of the first flange
+        a, b = centre[0], centre[1]
+        d = (b - a) / np.linalg.norm(b - a)
+        w = rng.uniform(0.15, 0.4) * width
+        depth = rng.uniform(0.1, 0.3) * float(np.linalg.norm(b - a))
+        y0 = rng.uniform(0, width - w)
+        lo = np.minimum(a, a + d * depth) - 3 * t
+        hi = np.maximum(a, a + d * depth) + 3 * t
+        solid = _cut(solid, _box(lo[0], y0, lo[1], hi[0] - lo[0], w, hi[1] - lo[1]))
+    return solid
+
+
+def _turned(rng) -> object:
+    """A turned part: stepped diameters with grooves, blended (filleted) and chamfered steps,
+    a bore with a counterbore, sometimes cross holes and flats; mostly full revolutions, whose
+    cylinder seams are not sharp."""
+    n = int(rng.integers(2, 6))
+    radii = rng.uniform(8, 40, n)
+    heights = rng.uniform(8, 35, n)
+    z = np.concatenate([[0.0], np.cumsum(heights)])
+    bore = rng.uniform(2.5, 0.6 * radii.min()) if rng.random() < 0.6 else 0.0
+    prof = [(bore, 0.0)]
+    for i in range(n):
+        r0 = radii[i]
+        prof.append((r0, z[i]))
+        if rng.random() < 0.4 and heights[i] > 10 and r0 - bore > 6:  # a rectangular groove
+            g0 = z[i] + heights[i] * rng.uniform(0.25, 0.5)
+            gw = min(rng.uniform(1.5, 5.0), 0.3 * heights[i])
+            gd = min(rng.uniform(1.0, 4.0), 0.4 * (r0 - bore))
+            prof += [(r0, g0), (r0 - gd, g0), (r0 - gd, g0 + gw), (r0, g0 + gw)]
+        prof.append((r0, z[i + 1]))
+    prof.append((bore, z[-1]))
+    clean = [prof[0]]
+    for p in prof[1:]:
+        if math.hypot(p[0] - clean[-1][0], p[1] - clean[-1][1]) > 1e-6:
+            clean.append(p)
+    if math.hypot(clean[-1][0] - clean[0][0], clean[-1][1] - clean[0][1]) < 1e-6:
+        clean.pop()
+    pts = [(r, 0.0, zz) for r, zz in clean]
+    face = _face([_edge(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))])
+    solid = _revolve(face, 360.0 if rng.random() < 0.9 else 180.0)
+    circles = [e for e, kind, p0, p1 in _edge_list(solid) if kind in ("circle", "other")]
+    if circles and rng.random() < 0.6:  # blended steps: tangent fillets
+        solid = _fillet(solid, _pick(rng, circles, int(rng.integers(1, 4))), rng.uniform(0.5, 2.5))
+    circles = [e for e, kind, p0, p1 in _edge_list(solid) if kind == "circle"]
+    if circles and rng.random() < 0.5:
+        solid = _chamfer(solid, _pick(rng, circles, int(rng.integers(1, 3))), rng.uniform(0.4, 1.5))
+    if bore > 0 and rng.random() < 0.4:  # counterbore from the top
+        solid = _cut(solid, _cylinder((0, 0, z[-1] - rng.uniform(2, 0.5 * heights[-1])),
+                                      min(bore * rng.uniform(1.3, 1.8), 0.9 * radii[-1]), heights[-1] + 1))
+    for _ in range(int(rng.integers(0, 3))):  # radial cross holes
+        i = int(rng.integers(0, n))
+        r = _small_radius(rng, 0.3, 1.0) if rng.random() < 0.5 else rng.uniform(1.5, 0.3 * heights[i])
+        if 2 * r + 2 > heights[i]:
+            continue
+        zc = rng.uniform(z[i] + r + 1, z[i + 1] - r - 1)
+        solid = _cut(solid, _cylinder((-radii[i] - 2, 0, zc), r, 2 * radii[i] + 4, axis="x"))
+    if rng.random() < 0.25:  # a flat on the last step
+        w = radii[-1] * rng.uniform(0.1, 0.3)
+        solid = _cut(solid, _box(radii[-1] - w, -radii[-1] - 1, z[-2] + 0.3 * heights[-1], 2 * radii[-1], 2 * radii[-1] + 2,
+                                 heights[-1]))
+    return solid
+
+
+def _loft(sections: List[list]):
+    from OCP.BRepOffsetAPI import BRepOffsetAPI_ThruSections
+
+    maker = BRepOffsetAPI_ThruSections(True, False, 1e-6)
+    for edges in sections:
+        from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeWire
+
+        wire = BRepBuilderAPI_MakeWire()
+        for e in edges:
+            wire.Add(e)
+        if not wire.IsDone():
+            raise _Failed("loft section is not a closed wire")
+        maker.AddWire(wire.Wire())
+    maker.Build()
+    if not maker.IsDone():
+        raise _Failed("loft failed")
+    return maker.Shape()
+
+
+def _closed_spline(points: Sequence[Sequence[float]]):
+    """A periodic B-spline edge through ``points`` (the first point is not repeated)."""
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
+    from OCP.collections import HArray1_gp_Pnt
+    from OCP.GeomAPI import GeomAPI_Interpolate
+
+    arr = HArray1_gp_Pnt(1, len(points))
+    for i, p in enumerate(points):
+        arr.SetValue(i + 1, _pnt(*p))
+    interp = GeomAPI_Interpolate(arr, True, 1e-6)
+    interp.Perform()
+    if not interp.IsDone():
+        raise _Failed("closed B-spline interpolation failed")
+    return BRepBuilderAPI_MakeEdge(interp.Curve()).Edge()
+
+
+def _freeform(rng) -> object:
+    """A loft through 2-3 closed free-form sections: smooth B-spline side faces (no seam or
+    section line is sharp) meeting flat caps in sharp B-spline edges; holes and cuts through
+    the side give B-spline intersection curves."""
+    k = int(rng.integers(6, 11))
+    n_sec = int(rng.integers(2, 4))
+    height = rng.uniform(20, 100)
+    base = rng.uniform(30, 50, 2)
+    sections = []
+    ang = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    for j in range(n_sec):
+        zz = height * j / (n_sec - 1)
+        scale = rng.uniform(0.6, 1.2, 2) * base
+        rad = rng.uniform(0.75, 1.0, k)
+        shift = rng.uniform(-0.15, 0.15, 2) * base
+        pts = [(shift[0] + scale[0] * rad[i] * math.cos(a), shift[1] + scale[1] * rad[i] * math.sin(a), zz)
+               for i, a in enumerate(ang)]
+        sections.append([_closed_spline(pts)])
+    solid = _loft(sections)
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    box = Bnd_Box()
+    BRepBndLib.Add_s(solid, box)
+    lo, hi = np.array(box.CornerMin().Coord()), np.array(box.CornerMax().Coord())
+    size = float((hi - lo)[:2].min())
+    for _ in range(int(rng.integers(0, 4))):  # vertical holes through the caps
+        r = _small_radius(rng, 0.3, 1.2) if rng.random() < 0.5 else rng.uniform(2, 0.12 * size)
+        c = (lo[:2] + hi[:2]) / 2 + rng.uniform(-0.2, 0.2, 2) * size
+        solid = _cut(solid, _cylinder((c[0], c[1], lo[2] - 1), r, hi[2] - lo[2] + 2))
+    if rng.random() < 0.5:  # a horizontal hole through the free-form side
+        r = rng.uniform(2, 0.15 * (hi[2] - lo[2]))
+        zc = rng.uniform(lo[2] + r + 2, max(lo[2] + r + 2.5, hi[2] - r - 2))
+        axis = str(rng.choice(["x", "y"]))
+        start = (lo[0] - 5, (lo[1] + hi[1]) / 2, zc) if axis == "x" else ((lo[0] + hi[0]) / 2, lo[1] - 5, zc)
+        solid = _cut(solid, _cylinder(start, r, float((hi - lo).max()) + 10, axis=axis))
+    if rng.random() < 0.3:  # a planar cut across one side
+        w = rng.uniform(0.1, 0.3) * (hi[0] - lo[0])
+        solid = _cut(solid, _box(hi[0] - w, lo[1] - 1, lo[2] - 1, w + 1, hi[1] - lo[1] + 2, hi[2] - lo[2] + 2))
+    return solid
+
+
+def _blended(rng) -> object:
+    """A block or plate with many rounded edges (tangent blends that must not be labelled),
+    pins and pillars fused on top (their top edges sharp or rounded) and a few holes."""
+    dx, dy = 100.0, rng.uniform(40, 100)
+    dz = rng.uniform(5, 20) if rng.random() < 0.5 else rng.uniform(20, 60)
+    solid = _box(0, 0, 0, dx, dy, dz)
+    verticals = _lines_along(solid, 2)
+    solid = _fillet(solid, _pick(rng, verticals, int(rng.integers(2, 5))), min(dx, dy) * rng.uniform(0.05, 0.2))
+    if rng.random() < 0.6:  # round the top outline too
+        tops = [e for e, kind, p0, p1 in _edge_list(solid) if abs(p0[2] - dz) < 1e-6 and abs(p1[2] - dz) < 1e-6]
+        solid = _fillet(solid, _pick(rng, tops, int(rng.integers(1, len(tops) + 1))), min(dz * 0.4, rng.uniform(1, 6)))
+    fp = _Footprint(_rect(dx, dy))
+    fp.taken.extend([(0, 0, 15), (dx, 0, 15), (0, dy, 15), (dx, dy, 15)])
+    for _ in range(int(rng.integers(1, 5))):  # pins and pillars
+        r = rng.uniform(1.5, 8.0) if rng.random() < 0.7 else _small_radius(rng, 0.4, 1.0)
+        at = fp.place(rng, r, 4.0)
+        if at is None:
+            continue
+        h = rng.uniform(3, 30)
+        pin = _cylinder((at[0], at[1], dz - 0.5), r, h + 0.5)
+        tops = [e for e, kind, p0, p1 in _edge_list(pin) if kind == "circle" and p0[2] > dz + 1]
+        if rng.random() < 0.4:
+            pin = _fillet(pin, tops, 0.3 * r)
+        elif rng.random() < 0.3:
+            pin = _chamfer(pin, tops, 0.2 * r)
+        solid = _fuse(solid, pin)
+    solid = _holes(solid, fp, rng, 0.0, dz, int(rng.integers(0, 4)), 1.0, 0.06 * min(dx, dy) + 1)
+    return solid
+
+
+def _perforated(rng) -> object:
+    """A plate with patterns of small holes: a rectangular grid or a bolt circle of holes of
+    0.5-2 cube edges, some counterbored or countersunk, plus a few larger holes."""
+    length = 100.0
+    width = length * rng.uniform(0.35, 1.0)
+    thick = length * rng.uniform(0.015, 0.1)
+    edges, poly = _outline(rng, length, width)
+    solid = _prism(_face(edges), (0, 0, thick))
+    if rng.random() < 0.5:  # small chamfers on the outline corners (before any hole: seams are lines too)
+        verticals = _lines_along(solid, 2)
+        solid = _chamfer(solid, _pick(rng, verticals, int(rng.integers(1, 4))), rng.uniform(0.5, 2.0))
+    fp = _Footprint(poly)
+    lo, hi = poly.min(0), poly.max(0)
+    for _ in range(int(rng.integers(1, 3))):
+        r = _small_radius(rng, 0.25, 1.0, length)
+        pitch = r * rng.uniform(3.0, 6.0)
+        if rng.random() < 0.5:  # a grid
+            nx, ny = int(rng.integers(2, 7)), int(rng.integers(1, 5))
+            c0 = rng.uniform(lo, hi)
+            centres = [(c0[0] + i * pitch, c0[1] + j * pitch) for i in range(nx) for j in range(ny)]
+        else:  # a bolt circle
+            m = int(rng.integers(4, 13))
+            rc = max(pitch * m / (2 * math.pi), 3 * r)
+            c0 = rng.uniform(lo + rc, np.maximum(hi - rc, lo + rc + 1e-3))
+            centres = [(c0[0] + rc * math.cos(2 * math.pi * i / m), c0[1] + rc * math.sin(2 * math.pi * i / m))
+                       for i in range(m)]
+        centres = [c for c in centres if fp.clearance(*c) > 1.6 * r + 1
+                   and all(math.hypot(c[0] - u, c[1] - v) > rr + 1.6 * r for u, v, rr in fp.taken)]
+        style = rng.random()
+        for x, y in centres:
+            solid = _cut(solid, _cylinder((x, y, -1), r, thick + 2))
+            if style > 0.8:
+                solid = _cut(solid, _cylinder((x, y, thick * 0.6), 1.6 * r, thick))
+        fp.taken.extend((x, y, 1.6 * r) for x, y in centres)
+    solid = _holes(solid, fp, rng, 0.0, thick, int(rng.integers(0, 3)), 2.0, 0.08 * min(length, width) + 1)
+    return solid
+
+
 _BUILDERS = {
     "plate": _plate,
     "bracket": _bracket,
@@ -741,4 +1057,9 @@ _BUILDERS = {
     "revolved": _revolved,
     "primitives": _primitives,
     "sketch": _sketch,
+    "sheet": _sheet,
+    "turned": _turned,
+    "freeform": _freeform,
+    "blended": _blended,
+    "perforated": _perforated,
 }
