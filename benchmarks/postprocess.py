@@ -8,8 +8,9 @@ occupied cubes; flip 2% of the face flags between occupied neighbours; jitter ev
 an isotropic Gaussian of RMS length 0.15 l, clipped into its cube.
 
 Scores use the dev set's protocol (outputs mapped back to its frame, everything resampled every
-0.01): PWL and parametric CD / HD, and the curve-instance F1 (a predicted curve matches a GT
-curve, one-to-one and greedily by distance, when the CD of their samples is below 0.002).
+0.01): PWL and parametric CD / HD, and the curve-instance F1 (``nervecore.metrics.match_curves``:
+predicted curves matched one-to-one to GT curves, a match needing the CD of their samples below
+0.002, here stricter than the library's default 0.005).
 
     python benchmarks/postprocess.py [--data DIR] [--resolution 64] [--seeds 1] [--repeats 5]
 """
@@ -30,7 +31,7 @@ from nervecore.curves import Curve
 from nervecore.curve_extraction import extract_curves
 from nervecore.fitting import fit_path
 from nervecore.grid import NerveGrid, lower_neighbour_occupied
-from nervecore.metrics import curve_distances, resample, resample_curves
+from nervecore.metrics import curve_distances, match_curves, resample, resample_curves
 from nervecore.pwl import PWL, to_pwl
 from nervecore.refine import refine
 
@@ -96,26 +97,9 @@ def curve_samples(curves: List[Curve]) -> List[np.ndarray]:
 
 
 def instance_f1(pred: List[np.ndarray], gt: List[np.ndarray]) -> tuple[float, float, float]:
-    """Precision, recall, F1 of one-to-one greedy matching with CD < MATCH_CD."""
-    if not pred or not gt:
-        return 0.0, 0.0, 0.0
-    lo_p = np.array([p.min(0) for p in pred]); hi_p = np.array([p.max(0) for p in pred])
-    lo_g = np.array([g.min(0) for g in gt]); hi_g = np.array([g.max(0) for g in gt])
-    cand = []
-    # CD < 0.002 needs the sets within ~0.045 of each other on average: prune by box gap.
-    gap = np.maximum(0.0, np.maximum(lo_p[:, None] - hi_g[None], lo_g[None] - hi_p[:, None])).max(axis=2)
-    for i, j in np.argwhere(gap < 0.1):
-        d = np.linalg.norm(pred[i][:, None] - gt[j][None], axis=2)
-        cd = float(np.mean(d.min(1) ** 2) + np.mean(d.min(0) ** 2))
-        if cd < MATCH_CD:
-            cand.append((cd, i, j))
-    cand.sort()
-    used_p, used_g, m = set(), set(), 0
-    for _, i, j in cand:
-        if i not in used_p and j not in used_g:
-            used_p.add(i); used_g.add(j); m += 1
-    prec, rec = m / len(pred), m / len(gt)
-    return prec, rec, (2 * prec * rec / (prec + rec) if m else 0.0)
+    """Precision, recall, F1 of the one-to-one matching with CD < MATCH_CD."""
+    m = match_curves(pred, gt, MATCH_CD)
+    return m.precision, m.recall, m.f1
 
 
 def baseline(pwl: PWL, r: int) -> List[Curve]:

@@ -1,5 +1,6 @@
 """The paper's metrics (Sec. 4.1): Chamfer and Hausdorff distances, arc-length resampling,
-and the grid metrics R_o, P_o, C_e, D_p under the training masks.
+the grid metrics R_o, P_o, C_e, D_p under the training masks, and curve-instance
+precision / recall / F1 (predicted curves matched one-to-one to ground-truth curves).
 """
 
 from __future__ import annotations
@@ -8,7 +9,9 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .grid import NerveGrid, cube_index
 
@@ -21,7 +24,12 @@ __all__ = [
     "surface_mask",
     "GridMetrics",
     "grid_metrics",
+    "CurveMatch",
+    "match_curves",
+    "MATCH_CD",
 ]
+
+MATCH_CD = 0.005  # PI3DETR's mAP threshold on the CD of one predicted and one GT curve
 
 
 def _points(name: str, x) -> np.ndarray:
@@ -161,3 +169,78 @@ def grid_metrics(
     else:
         correct = dist = float("nan")
     return GridMetrics(float(recall), float(precision), correct, dist)
+
+
+# ---------------------------------------------------------------------- curve instances
+@dataclass(frozen=True)
+class CurveMatch:
+    """One-to-one matching of predicted to ground-truth curves (:func:`match_curves`).
+
+    ``pairs`` are (predicted index, GT index) with their ``cds``; precision = matches /
+    predicted curves, recall = matches / GT curves. With no predicted curves precision is 1
+    if there is no GT curve either, else 0 (and likewise recall with no GT curves), so two
+    empty sets score 1 and an empty prediction of a non-empty GT scores 0.
+    """
+
+    pairs: tuple
+    cds: tuple
+    n_pred: int
+    n_gt: int
+    threshold: float
+
+    @property
+    def matches(self) -> int:
+        return len(self.pairs)
+
+    @property
+    def precision(self) -> float:
+        return self.matches / self.n_pred if self.n_pred else float(self.n_gt == 0)
+
+    @property
+    def recall(self) -> float:
+        return self.matches / self.n_gt if self.n_gt else float(self.n_pred == 0)
+
+    @property
+    def f1(self) -> float:
+        p, r = self.precision, self.recall
+        return 2.0 * p * r / (p + r) if p + r > 0 else 0.0
+
+
+def match_curves(pred_samples: Sequence, gt_samples: Sequence, threshold: float = MATCH_CD) -> CurveMatch:
+    """Match predicted curves to GT curves one-to-one where their CD is below ``threshold``.
+
+    Each curve is given by its protocol samples (an (n, 3) array: :func:`resample` every
+    0.01). A pair can match when the symmetric CD of its two sample sets (as
+    :func:`chamfer_distance`) is < ``threshold``; among the one-to-one assignments of such
+    pairs, the one with the most matches and, among those, the least total CD is taken
+    (``scipy.optimize.linear_sum_assignment``).
+    """
+    if not threshold > 0:
+        raise ValueError(f"threshold must be positive, got {threshold!r}")
+    pred = [_points(f"predicted curve {i}", c) for i, c in enumerate(pred_samples)]
+    gt = [_points(f"GT curve {j}", c) for j, c in enumerate(gt_samples)]
+    n, m = len(pred), len(gt)
+    if n == 0 or m == 0:
+        return CurveMatch((), (), n, m, float(threshold))
+    # CD >= 2 g^2 for the gap g between the two bounding boxes (every nearest distance is at
+    # least g): pairs with 2 g^2 >= threshold cannot match and are not measured.
+    lo_p = np.array([p.min(0) for p in pred]); hi_p = np.array([p.max(0) for p in pred])
+    lo_g = np.array([g.min(0) for g in gt]); hi_g = np.array([g.max(0) for g in gt])
+    gap = np.maximum(0.0, np.maximum(lo_p[:, None] - hi_g[None], lo_g[None] - hi_p[:, None]))
+    cand = np.argwhere(2.0 * np.einsum("ijk,ijk->ij", gap, gap) < threshold * (1.0 + 1e-9))
+    cd = np.full((n, m), np.inf)
+    for i, j in cand:
+        d2 = cdist(pred[i], gt[j], "sqeuclidean")
+        cd[i, j] = d2.min(axis=1).mean() + d2.min(axis=0).mean()
+    ok = cd < threshold
+    if not ok.any():
+        return CurveMatch((), (), n, m, float(threshold))
+    # A non-match costs more than any set of matches: the assignment maximises the number of
+    # matches first, then minimises their summed CD.
+    rows, cols = np.flatnonzero(ok.any(axis=1)), np.flatnonzero(ok.any(axis=0))
+    sub = cd[np.ix_(rows, cols)]
+    big = threshold * (min(len(rows), len(cols)) + 1.0)
+    ri, ci = linear_sum_assignment(np.where(sub < threshold, sub, big))
+    keep = sub[ri, ci] < threshold
+    pairs = tuple((int(rows[a]), int(cols[b])) for a, b in zip(ri[keep], ci[keep]))
+    return CurveMatch(pairs, tuple(float(cd[i, j]) for i, j in pairs), n, m, float(threshold))

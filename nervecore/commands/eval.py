@@ -1,15 +1,20 @@
 """``nervecore eval``: the paper's tables for a folder of shapes.
 
 Prints R_o, P_o, C_e, D_p (grid metrics under the paper's masks), PWL and parametric CD/HD
-(the protocol of the ABC dev set's README), failures and seconds per shape. ``--noise`` and
-``--points`` run the paper's stress tests; ``--gt`` replaces the network by ground-truth grids
-to measure the post-processing alone.
+(the protocol of the ABC dev set's README) with the medians of the two CDs beside their means,
+curve-instance precision / recall / F1 (fitted curves matched one-to-one to GT curves where
+their CD is below ``--match-cd``), failures and seconds per shape, then the ``--worst`` shapes
+by PWL CD. ``--by family`` adds a row per value of the shapes' ``meta`` key (synthetic builds
+record their generator family). ``--noise`` and ``--points`` run the paper's stress tests;
+``--gt`` replaces the network by ground-truth grids to measure the post-processing alone.
+Progress goes to stderr, the tables to stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 EXAMPLES = """examples:
@@ -17,6 +22,7 @@ EXAMPLES = """examples:
   nervecore eval DATA --noise 0.25            (sigma = l/4)
   nervecore eval DATA --points 4096
   nervecore eval DATA --gt --resolution 64    (post-processing on GT grids, no network)
+  nervecore eval DATA --by family --worst 10  (a row per generator family, the 10 worst parts)
 """
 
 
@@ -37,23 +43,36 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=int, help="resample every cloud to this many points (paper: 16384 8192 4096)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stress tests (default: 0)")
     p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
+    p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
+                   "(shapes without one: unknown)")
+    p.add_argument("--worst", type=int, default=5, metavar="N",
+                   help="list the N shapes with the largest PWL CD (default: 5; 0: none)")
+    p.add_argument("--match-cd", type=float, default=None, metavar="CD",
+                   help="CD below which a fitted and a GT curve match, for instance P/R/F1 (default: 0.005)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from nervecore.cli import UsageError
-    from nervecore.evaluation import (evaluate, format_table, gt_predictor, load_shapes, network_predictor,
-                                      scores_to_json, summarise, teacher_forced_grid)
+    from nervecore.evaluation import (evaluate, format_table, format_worst, group_scores, gt_predictor,
+                                      load_shapes, network_predictor, scores_to_json, summarise,
+                                      teacher_forced_grid)
     from nervecore.io import atomic_write
+    from nervecore.metrics import MATCH_CD
 
     if args.noise < 0:
         raise UsageError(f"--noise must be >= 0, got {args.noise}")
     if args.points is not None and args.points < 64:
         raise UsageError(f"--points must be at least 64, got {args.points}")
+    if args.worst < 0:
+        raise UsageError(f"--worst must be >= 0, got {args.worst}")
+    match_cd = MATCH_CD if args.match_cd is None else args.match_cd
+    if not match_cd > 0:
+        raise UsageError(f"--match-cd must be positive, got {args.match_cd}")
     if not args.data.is_dir():
         raise FileNotFoundError(f"{args.data}: no such folder")
     shapes = load_shapes(args.data)
-    options = {}
+    options = {"match_cd": match_cd}
     if args.gt:
         resolution, predict, label = args.resolution, gt_predictor(args.resolution), f"GT grid {args.resolution}^3"
     else:
@@ -72,15 +91,28 @@ def run(args: argparse.Namespace) -> int:
     def progress(score):
         done.append(score)
         status = f"FAILED ({score.error})" if score.failed else f"PWL HD {score.pwl_hd:.4f}, {score.curves} curves"
-        print(f"  [{len(done)}/{len(shapes)}] {score.name}: {status}", flush=True)
+        print(f"  [{len(done)}/{len(shapes)}] {score.name}: {status}", file=sys.stderr, flush=True)
 
     scores = evaluate(shapes, predict, noise=args.noise, n_points=args.points, resolution=resolution,
                       seed=args.seed, progress=progress, **options)
     summary = summarise(scores)
-    print(format_table(summary, label))
+    groups = {}
+    if args.by:
+        groups = {name: summarise(group) for name, group in group_scores(scores, args.by).items()}
+        print(format_table(list(groups.items()) + [("all", summary)], title=f"{label}, by {args.by}"))
+    else:
+        print(format_table(summary, label))
+    print(f"inst P / R / F1: fitted curves matched one-to-one to GT curves with CD < {match_cd:g}, "
+          "means over shapes")
     if summary["failures"]:
         print("failures: " + ", ".join(summary["failures"]))
+    if args.worst:
+        print(f"\nworst {args.worst} by PWL CD:")
+        print(format_worst(scores, args.worst, group=args.by))
     if args.json:
+        doc = {"summary": summary, "match_cd": match_cd, "shapes": scores_to_json(scores)}
+        if args.by:
+            doc["by"], doc["groups"] = args.by, groups
         with atomic_write(args.json) as fh:
-            json.dump({"summary": summary, "shapes": scores_to_json(scores)}, fh, indent=1)
+            json.dump(doc, fh, indent=1)
     return 0
