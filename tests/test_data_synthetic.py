@@ -84,3 +84,44 @@ def test_programming_errors_are_not_swallowed(monkeypatch):
 def test_bad_seed(seed):
     with pytest.raises(ValueError, match="seed"):
         synthetic_shape(seed)
+
+
+NEW_FAMILIES = ["sheet", "turned", "freeform", "blended", "perforated"]
+
+
+@pytest.mark.parametrize("family", NEW_FAMILIES)
+def test_new_families_give_valid_parts(family):
+    """Every family builds (forced by name), with curves inside the grid and kinds it promises."""
+    shapes = [synthetic_shape(s, n_points=1024, family=family) for s in (3, 4)]
+    for shape in shapes:
+        assert shape.meta["family"] == family and shape.meta["variation"] >= 0
+        assert shape.num_curves >= 1 and set(shape.kinds) <= set(CURVE_KINDS)
+        assert np.abs(shape.curve_points()).max() <= 0.95 + 1e-9
+    assert not np.array_equal(shapes[0].points, shapes[1].points)
+
+
+def test_freeform_parts_have_bspline_edges():
+    kinds = [k for s in (0, 1, 2) for k in synthetic_shape(s, n_points=512, family="freeform").kinds]
+    assert "bspline" in kinds
+
+
+def test_thin_profile_strip_and_bend_sides():
+    """The sheet profile is a strip of thickness t round its centre line, and each bend's inner
+    vertex (filleted with r, the outer one with r + t) lies on the inside of the turn."""
+    t = 2.0
+    centre = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 8.0], [4.0, 8.0]])  # two left turns
+    poly, bends = syn._thin_profile(centre, t)
+    assert poly.shape == (8, 2) and len(bends) == 2
+    # the first segment's two sides lie t / 2 either side of y = 0
+    assert np.allclose(sorted([poly[0, 1], poly[-1, 1]]), [-t / 2, t / 2])
+    inside = centre[1:3].mean(0) + np.array([-3.0, 0.0])  # a point inside both turns
+    for (inner, outer), corner in zip(bends, centre[1:3]):
+        assert np.linalg.norm(poly[inner] - inside) < np.linalg.norm(poly[outer] - inside)
+        assert np.isclose(np.linalg.norm(poly[inner] - corner), t / 2 * np.sqrt(2))
+    right = syn._thin_profile(centre * np.array([1.0, -1.0]), t)[1]  # mirrored: right turns
+    assert [b[0] for b in right] == [b[1] for b in bends]
+
+
+def test_unknown_family():
+    with pytest.raises(ValueError, match="unknown family 'gear'"):
+        synthetic_shape(0, family="gear")

@@ -100,3 +100,70 @@ def test_train_user_errors(data, tmp_path, capsys):
 def test_train_refuses_the_dev_set_as_training_data(abc_dev_dir, tmp_path, capsys):
     assert main(["train", "--data", str(abc_dev_dir), "--out", str(tmp_path / "r"), "--val", "none"] + ARGS) == 2
     assert "validation only" in capsys.readouterr().err
+
+
+def test_mid_epoch_checkpoints_resume_the_same_run(data, tmp_path, monkeypatch):
+    """A run interrupted after a mid-epoch checkpoint and resumed ends with the weights and
+    the weight average of the same run done in one go (same shuffled epoch, same draws)."""
+    import nervecore.model as model_module
+
+    d, _ = data  # 3 shapes: 3 steps an epoch, a checkpoint after step 2 of each
+    opts = ["--val", "none", "--checkpoint-every", "2", "--ema", "0.9", "--augment", "symmetry,scan"] + ARGS
+    straight, run = tmp_path / "straight", tmp_path / "run"
+    assert main(["train", "--data", str(d), "--out", str(straight), "--epochs", "2"] + opts) == 0
+
+    real_fit, calls = model_module.Model.fit, []
+
+    def interrupted_fit(self, *a, **k):
+        progress = k["progress"]
+
+        def wrapped(step, total, parts):
+            progress(step, total, parts)  # writes the step-2 checkpoint
+            calls.append(step)
+            if len(calls) == 5:  # epoch 2, step 2
+                raise KeyboardInterrupt
+
+        k["progress"] = wrapped
+        return real_fit(self, *a, **k)
+
+    monkeypatch.setattr(model_module.Model, "fit", interrupted_fit)
+    assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "2"] + opts) == 130
+    monkeypatch.setattr(model_module.Model, "fit", real_fit)
+    _, _, opt, extra = read_weights(run / "checkpoint.npz")
+    assert extra["epochs_trained"] == 1 and extra["epoch_step"] == 2 and extra["steps_trained"] == 5
+    assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "2", "--resume"] + ARGS) == 0
+    assert read_weights(run / "checkpoint.npz")[3]["steps_trained"] == 6
+    for name in ("model.npz", "ema.npz"):
+        a, b = read_weights(run / name)[1], read_weights(straight / name)[1]
+        assert all(np.allclose(a[n], b[n], atol=1e-6) for n in a), name
+    w, e = read_weights(run / "model.npz")[1], read_weights(run / "ema.npz")[1]
+    assert not all(np.allclose(w[n], e[n]) for n in w)  # the average is not the last weights
+
+
+def test_init_starts_a_new_run_from_weights(data, tmp_path, capsys):
+    d, _ = data
+    first = tmp_path / "first"
+    assert main(["train", "--data", str(d), "--out", str(first), "--epochs", "1", "--val", "none"] + ARGS) == 0
+    ft = tmp_path / "ft"
+    assert main(["train", "--data", str(d), "--out", str(ft), "--epochs", "1", "--val", "none", "--init",
+                 str(first / "model.npz"), "--lr", "1e-4", "--quiet"]) == 0
+    cfg, w, _, extra = read_weights(ft / "checkpoint.npz")
+    assert cfg.width == 8 and cfg.resolution == 16 and cfg.learning_rate == 1e-4
+    assert extra["steps_trained"] == 3 and extra["epochs_trained"] == 1  # counters start again
+    assert json.loads((ft / "config.json").read_text())["init"] == str(first / "model.npz")
+    w0 = read_weights(first / "model.npz")[1]
+    assert not all(np.allclose(w[n], w0[n]) for n in w)  # it trained on from there
+    assert main(["train", "--data", str(d), "--out", str(tmp_path / "x"), "--init", str(first / "model.npz"),
+                 "--width", "4", "--quiet"]) == 2
+    assert "--init: options differ" in capsys.readouterr().err
+
+
+def test_augment_lists(data, tmp_path, capsys):
+    d, _ = data
+    with pytest.raises(SystemExit) as exc:  # argparse: a usage error, exit code 2
+        main(["train", "--data", str(d), "--out", str(tmp_path / "r"), "--augment", "scan,rotate"] + ARGS)
+    assert exc.value.code == 2 and "unknown augmentation rotate" in capsys.readouterr().err
+    run = tmp_path / "sym"
+    assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "1", "--val", "none",
+                 "--augment", "symmetry"] + ARGS) == 0
+    assert json.loads((run / "config.json").read_text())["augment"] == "symmetry"

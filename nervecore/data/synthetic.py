@@ -51,11 +51,13 @@ class _Failed(Exception):
     """A modelling step OpenCascade could not do; the caller tries the next variation."""
 
 
-def synthetic_shape(seed: int, n_points: int = 32768, options: Optional[BRepOptions] = None) -> Shape:
+def synthetic_shape(seed: int, n_points: int = 32768, options: Optional[BRepOptions] = None,
+                    family: Optional[str] = None) -> Shape:
     """One random part: points (n_points, 3) float32, sharp curves, kinds, normals, transform.
 
-    Deterministic per ``seed``. ``options`` overrides the ground-truth settings (sharp angle,
-    curve spacing, tessellation); its ``n_points`` is replaced by ``n_points``.
+    Deterministic per ``seed`` (and ``family``, which forces one of :data:`FAMILIES` instead of
+    drawing it). ``options`` overrides the ground-truth settings (sharp angle, curve spacing,
+    tessellation); its ``n_points`` is replaced by ``n_points``.
     """
     require_ocp()
     seed = _check_seed(seed)
@@ -63,7 +65,7 @@ def synthetic_shape(seed: int, n_points: int = 32768, options: Optional[BRepOpti
     if opts.n_points != n_points:
         opts = BRepOptions(**{**opts.__dict__, "n_points": int(n_points)})
     start = time.perf_counter()
-    solid, family, variation = synthetic_solid(seed)
+    solid, family, variation = synthetic_solid(seed, family)
     shape = shape_from_brep(
         solid,
         seed=np.random.SeedSequence([seed, max(variation, 0), 1]).generate_state(1)[0],
@@ -75,19 +77,24 @@ def synthetic_shape(seed: int, n_points: int = 32768, options: Optional[BRepOpti
     return shape
 
 
-def synthetic_solid(seed: int) -> Tuple[object, str, int]:
+def synthetic_solid(seed: int, family: Optional[str] = None) -> Tuple[object, str, int]:
     """The OpenCascade solid of a seed, its family and the variation that succeeded.
 
-    Variation -1 is the fallback plate used only if every drawn variation failed.
+    Variation -1 is the fallback plate used only if every drawn variation failed. ``family``
+    forces one family (the draw still consumes the same random numbers).
     """
     require_ocp()
     seed = _check_seed(seed)
+    if family is not None and family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
+    forced = family
     names = list(FAMILIES)
     weights = np.array([FAMILIES[n] for n in names])
     weights = weights / weights.sum()
     for variation in range(MAX_VARIATIONS):
         rng = np.random.default_rng([seed, variation])
         family = names[int(rng.choice(len(names), p=weights))]
+        family = forced or family
         try:
             solid = _BUILDERS[family](rng)
             solid = _orient(solid, rng)
