@@ -90,9 +90,15 @@ def perturb(points: np.ndarray, resolution: int, noise: float = 0.0, n_points: O
 Predictor = Callable[[np.ndarray, List[np.ndarray]], NerveGrid]
 
 
-def network_predictor(model) -> Predictor:
-    """``predict(points, curves)`` of a trained model (the curves are not looked at)."""
-    return lambda points, curves: model.predict(points)
+def network_predictor(model, tta: int = 1) -> Predictor:
+    """``predict(points, curves)`` of a trained model (the curves are not looked at);
+    ``tta`` > 1 averages that many symmetric copies (``Model.predict(points, tta=K)``)."""
+    from .model import check_tta
+
+    k = check_tta(tta)
+    if k == 1:
+        return lambda points, curves: model.predict(points)
+    return lambda points, curves: model.predict(points, tta=k)
 
 
 def teacher_forced_grid(model, points, curves) -> NerveGrid:

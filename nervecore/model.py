@@ -62,6 +62,7 @@ __all__ = [
     "lower_neighbours",
     "outputs_to_grid",
     "check_points",
+    "check_tta",
 ]
 
 WEIGHTS_FORMAT = "nervecore.weights"
@@ -366,6 +367,11 @@ def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalizatio
     (its row is zero in the (neighbour - point) channels); clouds with fewer than k points repeat
     neighbours, which the max over neighbours ignores. ``transform`` overrides the normalisation.
     """
+    return _prepare(points, config, transform)[0]
+
+
+def _prepare(points, config: ModelConfig, transform: Optional[Normalization] = None) -> tuple:
+    """:func:`prepare_inputs` and the (N, k) neighbour indices it used."""
     pts = check_points(points)
     if transform is None:
         transform = normalization_for(pts, extent=config.extent)
@@ -375,11 +381,26 @@ def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalizatio
     r = config.resolution
     if config.input_voxel > 0:
         g = g[voxel_representatives(g, config.input_voxel * 2.0 / r)]
-    k_eff = min(config.k, len(g))
+    nn = _neighbour_indices(g, config.k)
+    return _inputs_from_neighbours(g, nn, config, transform), nn
+
+
+def _neighbour_indices(g: np.ndarray, k: int) -> np.ndarray:
+    """(N, k) int64 indices of each point's k nearest points (itself included; repeated when N < k)."""
+    k_eff = min(k, len(g))
     _, nn = cKDTree(g).query(g, k=k_eff)
     nn = np.asarray(nn, dtype=np.int64).reshape(len(g), k_eff)
-    if k_eff < config.k:
-        nn = np.concatenate([nn, np.repeat(nn[:, :1], config.k - k_eff, axis=1)], axis=1)
+    if k_eff < k:
+        nn = np.concatenate([nn, np.repeat(nn[:, :1], k - k_eff, axis=1)], axis=1)
+    return nn
+
+
+def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, transform: Normalization,
+                            mask_o: Optional[np.ndarray] = None) -> NetworkInputs:
+    """The network inputs of grid-frame points ``g`` (N, 3) with neighbour indices ``nn`` (N, k);
+    ``mask_o`` None = M_o of ``g``. (Neighbour indices survive isometries, so symmetric copies of
+    a cloud reuse them: see :meth:`Model.predict`.)"""
+    r = config.resolution
     g32 = g.astype(np.float32)
     neighbours = g32[nn]  # (N, k, 3)
     idx = cube_index(g, r)
@@ -398,7 +419,7 @@ def prepare_inputs(points, config: ModelConfig, transform: Optional[Normalizatio
         features=np.ascontiguousarray(features, dtype=np.float32),
         cube=flat.astype(np.int64),
         inverse_count=inv,
-        mask_o=surface_mask(g, r),
+        mask_o=surface_mask(g, r) if mask_o is None else np.asarray(mask_o, dtype=bool),
         points=g,
         transform=transform,
     )
@@ -472,6 +493,16 @@ def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: f
 
 
 # ---------------------------------------------------------------------- the model
+MAX_TTA = 48  # the signed axis permutations (nervecore.symmetry)
+
+
+def check_tta(tta) -> int:
+    """The number of test-time symmetry copies as an int in 1..48, or a ValueError."""
+    if isinstance(tta, bool) or not isinstance(tta, (int, np.integer)) or not 1 <= tta <= MAX_TTA:
+        raise ValueError(f"tta must be an int from 1 (off) to {MAX_TTA} (all signed axis permutations), got {tta!r}")
+    return int(tta)
+
+
 class Model:
     """A NerVE network; a backend subclasses it and implements the underscored methods.
 
@@ -528,14 +559,55 @@ class Model:
     def set_weights(self, weights: Dict[str, np.ndarray]) -> None:
         self._set_weights(_check_weights(weights, self.config, "set_weights"))
 
-    def predict(self, points) -> NerveGrid:
+    def predict(self, points, tta: int = 1) -> NerveGrid:
         """Predict the NerVE grid of a raw point cloud (N, 3) in any frame.
 
         The cloud is normalised internally; the grid is in grid coordinates and its
         ``transform`` maps input-frame coordinates into it (``grid.transform.to_input`` maps back).
+
+        ``tta``: test-time symmetry averaging over K = ``tta`` copies (an int in 1..48; 1, the
+        default, is the plain prediction). The rule: the cloud is normalised and thinned once;
+        copy k sees the grid-frame points ``g @ P_k.T`` for the k-th of
+        :func:`nervecore.symmetry.signed_permutations` (identity first, then flips), with the
+        original kNN (isometries keep neighbours) and M_o moved by ``P_k``. Every copy decodes
+        orientation and point on all of its M_o cubes; its dense outputs are mapped back by
+        ``P_k^-1`` (:func:`nervecore.symmetry.apply_to_grid_arrays`) and occupancy, orientation
+        and cube-local point are averaged over the K copies. Then M_e = averaged occupancy >=
+        threshold and the grid is built from the averages as in the plain prediction. With
+        K = 48 (the whole group) the prediction is equivariant: predicting ``P`` applied to the
+        cloud gives ``P`` applied to the grid. Costs about K network passes.
         """
-        inputs = prepare_inputs(points, self.config)
-        return outputs_to_grid(self._forward(inputs), inputs, self.config.threshold)
+        k = check_tta(tta)
+        if k == 1:
+            inputs = prepare_inputs(points, self.config)
+            return outputs_to_grid(self._forward(inputs), inputs, self.config.threshold)
+        inputs, nn = _prepare(points, self.config)
+        return outputs_to_grid(self._forward_tta(inputs, nn, k), inputs, self.config.threshold)
+
+    def _forward_tta(self, inputs: NetworkInputs, nn: np.ndarray, k: int) -> NetworkOutputs:
+        """The averaged dense outputs of the first ``k`` symmetric copies (see :meth:`predict`)."""
+        from .symmetry import apply_to_cubes, apply_to_grid_arrays, invert, signed_permutations
+
+        r = inputs.resolution
+        occ = np.zeros((r, r, r))
+        ori = np.zeros((r, r, r, 3))
+        local = np.zeros((r, r, r, 3))
+        for matrix in signed_permutations()[:k]:
+            mask_k = apply_to_cubes(inputs.mask_o, matrix)
+            inputs_k = _inputs_from_neighbours(inputs.points @ matrix.T, nn, self.config, inputs.transform, mask_k)
+            out = self._forward(inputs_k, mask_e=mask_k)
+            o, f, p = apply_to_grid_arrays(np.asarray(out.occupancy_prob, dtype=np.float64).reshape(r, r, r),
+                                           np.asarray(out.orientation_prob, dtype=np.float64).reshape(r, r, r, 3),
+                                           np.asarray(out.points, dtype=np.float64).reshape(r, r, r, 3),
+                                           invert(matrix))
+            occ += o
+            ori += f
+            local += p
+        occ = np.where(inputs.mask_o, occ / k, 0.0)
+        mask_e = occ >= self.config.threshold
+        ori = np.where(mask_e[..., None], ori / k, 0.0)
+        local = np.where(mask_e[..., None], local / k, 0.0)
+        return NetworkOutputs(occupancy_prob=occ, orientation_prob=ori, points=local, mask_e=mask_e)
 
     def predict_inputs(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
         """Raw dense outputs for prepared inputs (``mask_e`` None = predicted occupancy)."""

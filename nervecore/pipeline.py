@@ -89,20 +89,24 @@ def extract(
     model=None,
     refine_options: Optional[dict] = None,
     curve_options: Optional[dict] = None,
+    tta: int = 1,
 ) -> Result:
     """Sharp feature curves of a raw point cloud (N, 3) in any frame.
 
     ``model`` (from :func:`nervecore.load_model`) is reused when given; otherwise the
     ``backend``'s model is loaded from ``weights`` (``None``: the packaged default).
+    ``tta`` > 1 averages the network over that many symmetric copies of the cloud
+    (``Model.predict(points, tta=K)``; 1 = off).
     """
-    from .model import check_points, load_model
+    from .model import check_points, check_tta, load_model
 
     pts = check_points(points)
+    k = check_tta(tta)
     t0 = time.perf_counter()
     if model is None:
         model = load_model(backend, weights)
     t1 = time.perf_counter()
-    grid = model.predict(pts)
+    grid = model.predict(pts) if k == 1 else model.predict(pts, tta=k)
     t2 = time.perf_counter()
     result = from_grid(grid, refine_options, curve_options)
     result.timings.update({"load_model": t1 - t0, "predict": t2 - t1})

@@ -21,6 +21,7 @@ EXAMPLES = """examples:
   nervecore eval ../shared/data/abc-dev
   nervecore eval DATA --noise 0.25            (sigma = l/4)
   nervecore eval DATA --points 4096
+  nervecore eval DATA --tta 8                 (network averaged over 8 mirrored copies)
   nervecore eval DATA --gt --resolution 64    (post-processing on GT grids, no network)
   nervecore eval DATA --by family --worst 10  (a row per generator family, the 10 worst parts)
 """
@@ -42,6 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0, help="Gaussian noise sigma in cube edges l (paper: 0.25, 0.5)")
     p.add_argument("--points", type=int, help="resample every cloud to this many points (paper: 16384 8192 4096)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stress tests (default: 0)")
+    p.add_argument("--tta", type=int, default=1, metavar="K",
+                   help="average the network over K symmetric copies of each cloud (1..48; default: 1 = off); "
+                        "C_e and D_p stay teacher-forced single passes")
     p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
     p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
                    "(shapes without one: unknown)")
@@ -69,6 +73,10 @@ def run(args: argparse.Namespace) -> int:
     match_cd = MATCH_CD if args.match_cd is None else args.match_cd
     if not match_cd > 0:
         raise UsageError(f"--match-cd must be positive, got {args.match_cd}")
+    if not 1 <= args.tta <= 48:
+        raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
+    if args.gt and args.tta != 1:
+        raise UsageError("--tta averages the network; it has no effect with --gt")
     if not args.data.is_dir():
         raise FileNotFoundError(f"{args.data}: no such folder")
     shapes = load_shapes(args.data)
@@ -79,7 +87,10 @@ def run(args: argparse.Namespace) -> int:
         import nervecore
 
         model = nervecore.load_model(args.backend, args.weights)
-        resolution, predict, label = model.resolution, network_predictor(model), f"{args.backend} {model.resolution}^3"
+        resolution, predict, label = (model.resolution, network_predictor(model, tta=args.tta),
+                                      f"{args.backend} {model.resolution}^3")
+        if args.tta > 1:
+            label += f" tta{args.tta}"
         options["teacher_forced"] = lambda points, curves: teacher_forced_grid(model, points, curves)
     if args.noise:
         label += f" n{args.noise:g}l"

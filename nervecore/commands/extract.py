@@ -20,6 +20,7 @@ EXAMPLES = """examples:
   nervecore extract part.npy -o part.json --plot part.html
   nervecore extract part.ply --format ply            (writes part.curves.ply beside the input)
   nervecore extract part.ply -o part.json --weights runs/r32/best.npz
+  nervecore extract part.ply -o part.json --tta 8     (average 8 mirrored copies)
 """
 
 
@@ -39,6 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=FORMATS, help="output format (default: from --output's extension, else json)")
     p.add_argument("--plot", type=Path, help="also write a picture: .png (matplotlib) or .html (interactive)")
     p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.add_argument("--tta", type=int, default=1, metavar="K",
+                   help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
+                        "about K times the network time; default: 1 = off)")
     p.set_defaults(run=run)
 
 
@@ -83,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"refusing to overwrite the input {args.input} with {target}")
         if target.exists() and not args.force:
             raise UsageError(f"{target} exists; pass --force to replace it")
+    if not 1 <= args.tta <= 48:
+        raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
     if args.plot and args.plot.suffix.lower() not in (".png", ".html", ".htm"):
         raise UsageError(f"--plot {args.plot}: use a .png or .html file name")
     points = read_points(args.input)
@@ -92,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             f"the weights are for resolution {model.resolution}, not --resolution {args.resolution}; "
             "pass weights trained at that resolution"
         )
-    result = extract(points, model=model)
+    result = extract(points, model=model, tta=args.tta)
     result.save(out)
     if args.plot:
         result.plot(args.plot, points=points, title=args.input.name)
