@@ -268,7 +268,10 @@ def read_weights(path: str | os.PathLike) -> tuple:
             version = int(d["__version__"])
             if version > WEIGHTS_VERSION:
                 raise ValueError(f"{path}: weights format version {version} is newer than this nervecore ({WEIGHTS_VERSION})")
-            config = ModelConfig.from_dict(json.loads(str(d["__config__"])))
+            raw_config = json.loads(str(d["__config__"]))
+            if isinstance(raw_config, dict) and "input_voxel" not in raw_config:
+                raw_config["input_voxel"] = 0.0  # written before the input policy: trained on every point
+            config = ModelConfig.from_dict(raw_config)
             extra = json.loads(str(d["__extra__"])) if "__extra__" in d.files else {}
             weights = {n: d[n] for n in d.files if not n.startswith("__") and not n.startswith("adam.")}
             opt = {n[5:]: d[n] for n in d.files if n.startswith("adam.")}

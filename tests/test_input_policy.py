@@ -68,3 +68,22 @@ def test_bad_voxel_option():
         ModelConfig(input_voxel=-0.1)
     with pytest.raises(ValueError, match="input_voxel"):
         ModelConfig(input_voxel=float("nan"))
+
+
+def test_weights_from_before_the_policy_keep_every_point(tmp_path):
+    """A weights file whose config predates ``input_voxel`` was trained on every point: it loads
+    with the policy off; files written now record their policy."""
+    import json
+
+    from nervecore.model import init_weights, read_weights, write_weights
+
+    cfg = ModelConfig(resolution=16, width=8)
+    path = write_weights(tmp_path / "new.npz", cfg, init_weights(cfg))
+    assert read_weights(path)[0].input_voxel == 0.25
+    with np.load(path) as d:
+        arrays = {k: d[k] for k in d.files}
+    old = json.loads(str(arrays["__config__"]))
+    del old["input_voxel"]
+    arrays["__config__"] = np.array(json.dumps(old))
+    np.savez(tmp_path / "old.npz", **arrays)
+    assert read_weights(tmp_path / "old.npz")[0].input_voxel == 0.0

@@ -27,7 +27,9 @@ _EPILOG = """examples:
   nervecore train --data data/synth --width 128 --val none --out runs/paper   # the paper's width"""
 
 # Architecture flags: None means "the default" (or, with --resume, "as in the checkpoint").
-_ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate")
+_ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate", "input_voxel")
+# Options a run started with --init may set differently from the weights it starts from.
+_INIT_FREE = ("learning_rate", "input_voxel")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="per-neighbour inputs (default both; point = (neighbour - point) * r only)")
     p.add_argument("--separate-encoders", dest="separate_encoders", action="store_const", const=True, default=None,
                    help="one encoder per decoder, as the authors' three networks")
+    p.add_argument("--input-voxel", dest="input_voxel", type=float, default=None, metavar="CUBES",
+                   help="input policy: thin every cloud to one point per voxel of this many cube edges "
+                        "(default 0.25; 0 = every point)")
     p.add_argument("--lr", dest="learning_rate", type=float, default=None, help="Adam learning rate (default 5e-4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the shuffling (default 0)")
     p.add_argument("--val", default="auto",
@@ -352,12 +357,11 @@ def _init_model(args, arch: dict):
     from nervecore.model import _backend_class, read_weights
 
     config, weights, _, _ = read_weights(args.init)
-    clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k != "learning_rate" and getattr(config, k) != v}
+    clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k not in _INIT_FREE and getattr(config, k) != v}
     if clash:
         what = ", ".join(f"{k}={v} (--init weights: {c})" for k, (v, c) in clash.items())
         raise UsageError(f"--init: options differ from the weights' architecture: {what}")
-    if "learning_rate" in arch:
-        config = dataclasses.replace(config, learning_rate=arch["learning_rate"])
+    config = dataclasses.replace(config, **{k: arch[k] for k in _INIT_FREE if k in arch})
     return _backend_class(args.backend)(config, seed=args.seed, weights=weights)
 
 
