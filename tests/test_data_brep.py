@@ -79,6 +79,35 @@ def test_sharp_angle_threshold(angle, expected):
     assert len(shape.curves) == expected  # the 20-degree edge counts only below the threshold
 
 
+def _faces(**counts):
+    from nervecore.data.brep import FACE_TYPES
+
+    return {k: counts.get(k, 0) for k in FACE_TYPES}
+
+
+def test_rejected_edges_and_face_types_in_meta(tmp_path):
+    from nervecore.data import load_sample, save_sample
+
+    cyl = shape_from_brep(syn._cylinder((0, 0, 0), 1.0, 1.0), seed=0, options=OPTS, meta={"family": "x"})
+    assert cyl.kinds == ["circle", "circle"]
+    assert cyl.meta["rejected_edges"] == {"seam": 1, "tangent": 0, "degenerate": 0, "other": 0}
+    assert cyl.meta["faces"] == _faces(plane=2, cylinder=1) and cyl.meta["family"] == "x"
+    box = syn._box(0, 0, 0, 4, 2, 1)
+    plain = shape_from_brep(box, seed=0, options=OPTS)
+    assert sum(plain.meta["rejected_edges"].values()) == 0 and plain.meta["faces"] == _faces(plane=6)
+    filleted = shape_from_brep(syn._fillet(box, syn._lines_along(box, 2)[:1], 0.4), seed=0, options=OPTS)
+    # the quarter cylinder's two straight boundaries are tangent to the box faces
+    assert filleted.meta["rejected_edges"] == {"seam": 0, "tangent": 2, "degenerate": 0, "other": 0}
+    assert filleted.meta["shallow_edges"] == 0 and filleted.meta["faces"] == _faces(plane=6, cylinder=1)
+    # a 20-degree edge is rejected as tangent at 30 degrees, and counted as shallow
+    wedge = shape_from_brep(_wedge(20.0), seed=0, options=BRepOptions(n_points=512, sharp_angle=30.0))
+    assert wedge.meta["rejected_edges"]["tangent"] == 1 and wedge.meta["shallow_edges"] == 1
+    assert shape_from_brep(_wedge(20.0), seed=0, options=BRepOptions(n_points=512, sharp_angle=15.0)
+                           ).meta["rejected_edges"]["tangent"] == 0
+    back = load_sample(save_sample(tmp_path / "cyl.npz", cyl))
+    assert back.meta == cyl.meta
+
+
 def test_kinds_from_curve_types():
     cut = syn._cut(syn._box(-50, -50, 0, 100, 100, 10), syn._cylinder((50, 50, -1), 20, 12))  # quarter arcs
     shape = shape_from_brep(cut, seed=0, options=OPTS)

@@ -9,7 +9,7 @@ import pytest
 
 from nervecore import NerveGrid, Normalization
 from nervecore.cli import main
-from nervecore.data import Dataset, Noise, Rotate, Compose, Shape, build, plan, save_sample
+from nervecore.data import Dataset, Noise, Rotate, Compose, Shape, build, load_sample, plan, save_sample
 from nervecore.data.dataset import BuildItem, build_one
 
 from .test_data_readers import _write_abc
@@ -165,6 +165,11 @@ def test_step_build_lists_bad_files(tmp_path):
     assert [r["name"] for r in report.built] == ["sub__plate"]
     assert [r["name"] for r in report.failed] == ["broken"] and "broken.stp" in report.failed[0]["error"]
     assert report.built[0]["kinds"] == {"circle": 2, "line": 12}
+    # the hard negatives reach the manifest and the sample file
+    assert report.built[0]["rejected_edges"] == {"seam": 1, "tangent": 0, "degenerate": 0, "other": 0}
+    assert report.built[0]["faces"]["cylinder"] == 1 and report.built[0]["faces"]["plane"] == 6
+    meta = load_sample(tmp_path / "out" / "sub__plate.npz").meta
+    assert meta["rejected_edges"] == report.built[0]["rejected_edges"] and meta["faces"] == report.built[0]["faces"]
 
 
 def test_cli_abc_build_and_plain_progress(tmp_path, monkeypatch, capsys):
@@ -181,3 +186,17 @@ def test_cli_abc_build_and_plain_progress(tmp_path, monkeypatch, capsys):
     assert "built 1, already there 0, failed 0" in io.out
     assert "dataset abc: 1/1" in io.err
     assert Dataset(out, resolution=8)[0].points.shape == (256, 3)
+
+
+def test_sharp_angle_default_is_one_value():
+    import inspect
+
+    from nervecore.cli import build_parser
+    from nervecore.data import BRepOptions, dataset
+    from nervecore.data.brep import DEFAULT_SHARP_ANGLE
+
+    assert BRepOptions().sharp_angle == DEFAULT_SHARP_ANGLE
+    for fn in (dataset.build_one, dataset.build):
+        assert inspect.signature(fn).parameters["sharp_angle"].default == DEFAULT_SHARP_ANGLE
+    args = build_parser().parse_args(["dataset", "build", "--source", "synthetic", "--count", "1", "--out", "x"])
+    assert args.sharp_angle == DEFAULT_SHARP_ANGLE

@@ -34,7 +34,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=0, help="first seed of synthetic parts; point-sampling seed otherwise")
     b.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     b.add_argument("--points", type=int, default=32768, help="points per shape (default 32768)")
-    b.add_argument("--sharp-angle", type=float, default=30.0, help="dihedral angle in degrees above which a B-Rep edge is sharp")
+    # the same value as nervecore.data.brep.DEFAULT_SHARP_ANGLE (a test checks), kept literal so
+    # building the parser imports no data code
+    b.add_argument("--sharp-angle", type=float, default=20.0,
+                   help="dihedral angle in degrees above which a B-Rep edge is sharp (default 20, "
+                        "calibrated on the dev set by benchmarks/label_rule.py; builds before it used 30)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(run=run_build)
     i = actions.add_parser("info", help="summarise a built data set")

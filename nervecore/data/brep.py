@@ -5,6 +5,11 @@ Shared by the synthetic parts and the STEP reader so both follow one definition:
 * an edge is *sharp* when the angle between the outward normals of its two faces exceeds
   ``sharp_angle`` (degrees) somewhere along it; seams (the same face on both sides),
   degenerate edges (cone apexes) and tangent edges (fillet boundaries) are not;
+* the rejected edges are counted by reason (``meta["rejected_edges"]``: ``seam``, ``tangent``
+  = dihedral at most ``sharp_angle`` everywhere, ``degenerate``, ``other`` = no face or no
+  defined normal), with ``meta["shallow_edges"]`` the tangent ones that still turn by more than
+  5 degrees, and the faces by surface type (``meta["faces"]``): the hard negatives a part
+  holds, where a network must not draw a curve;
 * a sharp edge is sampled at most ``spacing`` apart (in the normalised frame); its kind comes
   from the edge's curve type (line, circle = full turn, arc, ellipse, anything else bspline);
 * points are area-weighted uniform samples of a fine tessellation (linear deflection
@@ -26,7 +31,18 @@ import numpy as np
 
 from .shape import Shape, normalize_together
 
-__all__ = ["BRepOptions", "require_ocp", "shape_from_brep", "sample_surface"]
+__all__ = ["BRepOptions", "require_ocp", "shape_from_brep", "sample_surface", "DEFAULT_SHARP_ANGLE",
+           "REJECT_REASONS", "FACE_TYPES"]
+
+#: Why an edge of a B-Rep is not a feature curve (the keys of ``meta["rejected_edges"]``).
+REJECT_REASONS = ("seam", "tangent", "degenerate", "other")
+#: Surface types counted in ``meta["faces"]``.
+FACE_TYPES = ("plane", "cylinder", "cone", "sphere", "torus", "bspline", "revolution", "extrusion", "other")
+#: Default ``sharp_angle``: 20 degrees, calibrated on the ABC dev set (benchmarks/label_rule.py):
+#: its ground truth labels creases of 22 and 27 degrees and leaves none of 15 degrees or more
+#: unlabelled, so 30 dropped real labels while 20 keeps them and adds no curve it leaves out.
+DEFAULT_SHARP_ANGLE = 20.0
+SHALLOW_ANGLE = 5.0  # degrees: a rejected (tangent) edge turning by more than this counts as shallow
 
 
 def require_ocp():
@@ -46,7 +62,7 @@ class BRepOptions:
     """How a B-Rep becomes a :class:`Shape` (lengths in the normalised frame)."""
 
     n_points: int = 32768
-    sharp_angle: float = 30.0  # degrees between face normals above which an edge is sharp
+    sharp_angle: float = DEFAULT_SHARP_ANGLE  # degrees between face normals above which an edge is sharp
     spacing: float = 0.005  # largest distance between consecutive curve samples
     extent: float = 0.95  # largest |coordinate| after normalisation
     deflection: float = 2.5e-4  # tessellation: largest distance of a triangle from the surface
@@ -78,7 +94,7 @@ def shape_from_brep(solid, seed: int = 0, options: BRepOptions = BRepOptions(), 
     if len(triangles) == 0:
         raise ValueError(f"{name or 'B-Rep'}: the shape has no faces to sample")
     # Slightly finer than asked, so the final (tighter, hence larger) scale keeps spacing <= asked.
-    edges = _sharp_edges(solid, options.sharp_angle, options.normal_samples)
+    edges, rejected, shallow = _sharp_edges(solid, options.sharp_angle, options.normal_samples)
     curves, kinds = [], []
     for edge, kind in edges:
         pts = _sample_edge(edge, 0.98 * options.spacing / scale0)
@@ -97,7 +113,7 @@ def shape_from_brep(solid, seed: int = 0, options: BRepOptions = BRepOptions(), 
         normals=normals.astype(np.float32) if options.normals else None,
         transform=norm,
         name=name,
-        meta=dict(meta or {}),
+        meta={**(meta or {}), "rejected_edges": rejected, "shallow_edges": shallow, "faces": _face_types(solid)},
     )
 
 
@@ -252,8 +268,32 @@ def _edge_kind(curve) -> str:
     return "bspline"  # B-spline, Bezier, offset and other free-form curves
 
 
-def _sharp_edges(solid, sharp_angle: float, n_samples: int) -> list:
-    """(edge, kind) of every sharp edge, in the shape's deterministic edge order."""
+def _face_types(solid) -> dict:
+    """How many faces of each surface type (:data:`FACE_TYPES`) the shape has."""
+    from OCP.BRepAdaptor import BRepAdaptor_Surface
+    from OCP import GeomAbs
+    from OCP.TopAbs import TopAbs_FACE
+    from OCP.TopExp import TopExp
+    from OCP.TopoDS import TopoDS
+    from OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as ShapeMap
+
+    names = {GeomAbs.GeomAbs_Plane: "plane", GeomAbs.GeomAbs_Cylinder: "cylinder", GeomAbs.GeomAbs_Cone: "cone",
+             GeomAbs.GeomAbs_Sphere: "sphere", GeomAbs.GeomAbs_Torus: "torus",
+             GeomAbs.GeomAbs_BSplineSurface: "bspline", GeomAbs.GeomAbs_BezierSurface: "bspline",
+             GeomAbs.GeomAbs_SurfaceOfRevolution: "revolution", GeomAbs.GeomAbs_SurfaceOfExtrusion: "extrusion"}
+    faces = ShapeMap()
+    TopExp.MapShapes_s(solid, TopAbs_FACE, faces)
+    counts = dict.fromkeys(FACE_TYPES, 0)
+    for i in range(1, faces.Extent() + 1):
+        kind = BRepAdaptor_Surface(TopoDS.Face(faces.FindKey(i)), False).GetType()
+        counts[names.get(kind, "other")] += 1
+    return counts
+
+
+def _sharp_edges(solid, sharp_angle: float, n_samples: int) -> Tuple[list, dict, int]:
+    """(edge, kind) of every sharp edge, in the shape's deterministic edge order; the rejected
+    edges counted by reason (:data:`REJECT_REASONS`); how many tangent ones turn by more than
+    :data:`SHALLOW_ANGLE` somewhere (a lower ``sharp_angle`` would keep those)."""
     from OCP.BRep import BRep_Tool
     from OCP.BRepAdaptor import BRepAdaptor_Curve
     from OCP.collections import IndexedDataMap_TopoDS_Shape_List_TopoDS_Shape_TopTools_ShapeMapHasher as EdgeFaces
@@ -262,12 +302,16 @@ def _sharp_edges(solid, sharp_angle: float, n_samples: int) -> list:
     from OCP.TopoDS import TopoDS
 
     cos_limit = math.cos(math.radians(sharp_angle))
+    cos_shallow = math.cos(math.radians(SHALLOW_ANGLE))
+    rejected = dict.fromkeys(REJECT_REASONS, 0)
+    shallow = 0
     edge_faces = EdgeFaces()
     TopExp.MapShapesAndAncestors_s(solid, TopAbs_EDGE, TopAbs_FACE, edge_faces)
     result = []
     for i in range(1, edge_faces.Extent() + 1):
         edge = TopoDS.Edge(edge_faces.FindKey(i))
         if BRep_Tool.Degenerated_s(edge) or not BRep_Tool.IsGeometric_s(edge):
+            rejected["degenerate"] += 1
             continue
         faces = []
         for f in edge_faces.FindFromIndex(i):
@@ -275,6 +319,7 @@ def _sharp_edges(solid, sharp_angle: float, n_samples: int) -> list:
             if not any(face.IsSame(g) for g in faces):
                 faces.append(face)
         if any(BRep_Tool.IsClosed_s(edge, face) for face in faces):
+            rejected["seam"] += 1
             continue  # a seam: the same periodic face on both sides
         curve = BRepAdaptor_Curve(edge)
         if len(faces) == 2:
@@ -283,13 +328,19 @@ def _sharp_edges(solid, sharp_angle: float, n_samples: int) -> list:
             n0 = _face_normals(edge, faces[0], params)
             n1 = _face_normals(edge, faces[1], params)
             cosines = [float(a @ b) for a, b in zip(n0, n1) if a is not None and b is not None]
-            if not cosines or min(cosines) >= cos_limit:
+            if not cosines:
+                rejected["other"] += 1
+                continue  # no normal defined anywhere along it
+            if min(cosines) >= cos_limit:
+                rejected["tangent"] += 1
+                shallow += min(cosines) < cos_shallow
                 continue  # tangent (or smooth) along the whole edge
         elif len(faces) < 1:
+            rejected["other"] += 1
             continue
         # one face (a free boundary of an open shell) or more than two (non-manifold): sharp
         result.append((edge, _edge_kind(curve)))
-    return result
+    return result, rejected, int(shallow)
 
 
 def _sample_edge(edge, spacing: float) -> Optional[np.ndarray]:

@@ -25,6 +25,7 @@ import numpy as np
 from ..io import atomic_write
 from ..transform import Normalization
 from .augment import Normalize
+from .brep import DEFAULT_SHARP_ANGLE
 from .shape import Shape
 
 __all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build"]
@@ -99,11 +100,12 @@ def _name(path: Path, root: Path) -> str:
     return "__".join(rel.parts)
 
 
-def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: float = 30.0) -> dict:
+def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: float = DEFAULT_SHARP_ANGLE) -> dict:
     """Build one shape and write ``out_dir/<name>.npz``; never raises for a bad input.
 
     Returns a record: name, status ("built" or "failed"), and file, num_points, num_curves,
-    kinds, seconds, family (built) or error (failed).
+    kinds, seconds, family, and for B-Rep sources the hard negatives (``rejected_edges`` by
+    reason, ``faces`` by surface type; see :mod:`.brep`) (built) or error (failed).
     """
     from .brep import BRepOptions
 
@@ -146,11 +148,12 @@ def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: floa
         "kinds": dict(sorted(Counter(shape.kinds).items())),
         "seconds": round(time.perf_counter() - start, 4),
         "family": shape.meta.get("family"),
+        **{k: shape.meta[k] for k in ("rejected_edges", "faces") if k in shape.meta},
     }
 
 
 def build(source: str, out, input_dir=None, count: Optional[int] = None, seed: int = 0, workers: int = 1,
-          n_points: int = 32768, sharp_angle: float = 30.0, progress: bool = True,
+          n_points: int = 32768, sharp_angle: float = DEFAULT_SHARP_ANGLE, progress: bool = True,
           mapper: Optional[Callable] = None) -> BuildReport:
     """Build a dataset into ``out``: one ``<name>.npz`` per shape and ``manifest.json``.
 
