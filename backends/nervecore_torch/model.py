@@ -62,20 +62,36 @@ class TorchModel(Model):
         """Move the network and the Adam state to ``device``; returns self."""
         device = torch.device(device)
         self.net.to(device)
-        for state in self.optimizer.state.values():
-            for key, value in state.items():
-                if torch.is_tensor(value) and key != "step":
-                    state[key] = value.to(device)
-        return self
+        if self._optimizer is not None:  # (Module.to moves the parameters' grads)
+            for state in self._optimizer.state.values():
+                for key, value in state.items():
+                    if torch.is_tensor(value) and key != "step":
+                        state[key] = value.to(device)
+        return self  # a pending (loaded, not yet used) Adam state goes to the device when applied
 
     def _build(self, weights: Dict[str, np.ndarray]) -> None:
         torch.manual_seed(self.seed)  # nothing random runs, but keep torch's global RNG reproducible
         self.net = NerveNet(self.config)
         self._layout = self.net.named_layout()
         self._set_weights(weights)
-        for p in self.net.parameters():
-            p.grad = torch.zeros_like(p)  # unused decoders get zero (not None) grads, as in optax
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.learning_rate)
+        # Adam is built by the first training step (or the first use of ``optimizer``): building
+        # torch.optim.Adam imports torch._dynamo (about as long as importing torch), which
+        # prediction never needs. A checkpoint's Adam state waits here, as NumPy, until then.
+        self._optimizer: Optional[torch.optim.Optimizer] = None
+        self._pending_optimizer_state: Optional[Dict[str, np.ndarray]] = None
+
+    @property
+    def optimizer(self) -> "torch.optim.Optimizer":
+        """The Adam optimizer (built on first use, with any Adam state loaded from a checkpoint)."""
+        if self._optimizer is None:
+            for p in self.net.parameters():
+                if p.grad is None:
+                    p.grad = torch.zeros_like(p)  # unused decoders get zero (not None) grads, as in optax
+            self._optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.learning_rate)
+            pending, self._pending_optimizer_state = self._pending_optimizer_state, None
+            if pending is not None:
+                self._apply_optimizer_state(pending)
+        return self._optimizer
 
     def _get_weights(self) -> Dict[str, np.ndarray]:
         return {n: to_layout(p.detach(), kind).cpu().numpy().copy() for n, (p, kind) in self._layout.items()}
@@ -121,7 +137,12 @@ class TorchModel(Model):
         return {k: float(v.detach()) for k, v in parts.items()}
 
     def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
-        state = self.optimizer.state
+        if self._optimizer is None:  # never stepped here: the loaded state, if any, unchanged
+            pending = self._pending_optimizer_state
+            if pending is None:
+                return None
+            return {k: np.array(v, dtype=np.float32) for k, v in pending.items()}
+        state = self._optimizer.state
         out: Dict[str, np.ndarray] = {}
         step = 0.0
         for name, (p, kind) in self._layout.items():
@@ -140,6 +161,19 @@ class TorchModel(Model):
         missing = [k for k in need if k not in opt]
         if missing:
             raise ValueError(f"optimizer state incomplete (missing {', '.join(missing[:3])} ...)")
+        shapes = {name: tuple(to_layout(p, kind).shape) for name, (p, kind) in self._layout.items()}
+        for name, shape in shapes.items():
+            for w in ("m", "v"):
+                if np.shape(opt[f"{w}.{name}"]) != shape:
+                    raise ValueError(f"optimizer state {w}.{name} has shape {np.shape(opt[f'{w}.{name}'])}, the weight {shape}")
+        state = {"step": np.array(float(opt["step"]), dtype=np.float32)}
+        state.update({f"{w}.{n}": np.array(opt[f"{w}.{n}"], dtype=np.float32) for n in names for w in ("m", "v")})
+        if self._optimizer is None:
+            self._pending_optimizer_state = state  # applied when Adam is built (see ``optimizer``)
+        else:
+            self._apply_optimizer_state(state)
+
+    def _apply_optimizer_state(self, opt: Dict[str, np.ndarray]) -> None:
         step = float(opt["step"])
 
         def moment(key: str, p: torch.Tensor, kind: str) -> torch.Tensor:
@@ -147,7 +181,7 @@ class TorchModel(Model):
             return from_layout(a, kind).contiguous().clone().to(p.device)
 
         for name, (p, kind) in self._layout.items():
-            self.optimizer.state[p] = {
+            self._optimizer.state[p] = {
                 "step": torch.tensor(step),
                 "exp_avg": moment(f"m.{name}", p, kind),
                 "exp_avg_sq": moment(f"v.{name}", p, kind),
