@@ -90,3 +90,28 @@ def test_optimizer_state_shape_is_checked(tmp_path):
     state[name] = state[name][..., :1]
     with pytest.raises(ValueError, match="optimizer state m.*shape"):
         tiny()._set_optimizer_state(state)
+
+
+def test_jax_checkpoint_then_fit_continues_exactly(tmp_path):
+    pytest.importorskip("jax")
+    pytest.importorskip("optax")
+    shapes = [box_shape(600, seed=s) for s in range(2)]
+
+    def jax_tiny():
+        return create_model("jax", resolution=16, width=8, seed=4)
+
+    straight = jax_tiny()
+    straight.fit(shapes, epochs=2)
+    first = jax_tiny()
+    first.fit(shapes, epochs=1)
+    first.save(tmp_path / "ckpt.npz", optimizer=True)
+    resumed = load_model("jax", weights=tmp_path / "ckpt.npz")
+    assert resumed._opt_state is None  # no optimizer state made by loading ...
+    resumed.predict(shapes[0].points)
+    assert resumed._opt_state is None  # ... or predicting
+    resumed.save(tmp_path / "again.npz", optimizer=True)  # the loaded state goes back unchanged
+    a, b = read_weights(tmp_path / "ckpt.npz")[2], read_weights(tmp_path / "again.npz")[2]
+    assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a)
+    resumed.fit(shapes, epochs=1)
+    ws, wr = straight.get_weights(), resumed.get_weights()
+    assert all(np.array_equal(ws[n], wr[n]) for n in ws)

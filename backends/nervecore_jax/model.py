@@ -150,7 +150,19 @@ class JaxModel(Model):
     def _build(self, weights: Dict[str, np.ndarray]) -> None:
         self._key = _network_key(self.config)
         self._set_weights(weights)
-        self._opt_state = _optimizer(self.config).init(self.params)
+        # The Adam state is made by the first training step (prediction needs none); a
+        # checkpoint's Adam state waits here, as NumPy, until then.
+        self._opt_state = None
+        self._pending_optimizer_state: Optional[Dict[str, np.ndarray]] = None
+
+    def _optimizer_state(self):
+        """The optax state (built on first use, with any Adam state loaded from a checkpoint)."""
+        if self._opt_state is None:
+            self._opt_state = _optimizer(self.config).init(self.params)
+            pending, self._pending_optimizer_state = self._pending_optimizer_state, None
+            if pending is not None:
+                self._apply_optimizer_state(pending)
+        return self._opt_state
 
     def _get_weights(self) -> Dict[str, np.ndarray]:
         return {n: np.asarray(w) for n, w in self.params.items()}
@@ -215,7 +227,7 @@ class JaxModel(Model):
 
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
         batch = self._batch(inputs, targets)
-        self.params, self._opt_state, parts = _train_step(self.params, self._opt_state, batch, config=self.config)
+        self.params, self._opt_state, parts = _train_step(self.params, self._optimizer_state(), batch, config=self.config)
         return {k: float(v) for k, v in parts.items()}
 
     # -- Adam state in the shared names ---------------------------------------------------
@@ -226,6 +238,9 @@ class JaxModel(Model):
         raise RuntimeError("optax.adam state has no ScaleByAdamState")  # pragma: no cover
 
     def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
+        if self._opt_state is None:  # never stepped here: the loaded state, if any, unchanged
+            pending = self._pending_optimizer_state
+            return None if pending is None else {k: np.array(v, dtype=np.float32) for k, v in pending.items()}
         adam = self._opt_state[self._adam_index()]
         step = int(adam.count)
         if step == 0:
@@ -246,6 +261,15 @@ class JaxModel(Model):
             for w in ("m", "v"):
                 if np.shape(opt[f"{w}.{n}"]) != self.params[n].shape:
                     raise ValueError(f"optimizer state {w}.{n} has shape {np.shape(opt[f'{w}.{n}'])}, the weight {self.params[n].shape}")
+        state = {"step": np.array(float(opt["step"]), dtype=np.float32)}
+        state.update({f"{w}.{n}": np.array(opt[f"{w}.{n}"], dtype=np.float32) for n in names for w in ("m", "v")})
+        if self._opt_state is None:
+            self._pending_optimizer_state = state  # applied when the optax state is made
+        else:
+            self._apply_optimizer_state(state)
+
+    def _apply_optimizer_state(self, opt: Dict[str, np.ndarray]) -> None:
+        names = list(self.params)
         i = self._adam_index()
         adam = self._opt_state[i]._replace(
             count=jnp.asarray(int(round(float(opt["step"]))), dtype=jnp.int32),
