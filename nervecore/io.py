@@ -13,14 +13,21 @@ if TYPE_CHECKING:  # imported lazily at run time: io stays importable on its own
     from .curves import Curve
     from .pwl import PWL
 
-__all__ = ["atomic_write", "save_curves", "load_curves", "CURVE_FORMATS"]
+__all__ = ["atomic_write", "save_curves", "load_curves", "save_step", "sample_counts", "CURVE_FORMATS",
+           "SAVE_FORMATS", "curves_diagonal", "DEFAULT_SPACING", "MAX_SAMPLES", "JSON_SCHEMA"]
 
-#: File extensions :func:`save_curves` / :func:`load_curves` understand.
+#: File extensions :func:`load_curves` reads (and :func:`save_curves` writes).
 CURVE_FORMATS = (".json", ".obj", ".ply")
+#: Everything :func:`save_curves` writes: the curve formats plus the CAD ones (OpenCascade).
+SAVE_FORMATS = CURVE_FORMATS + (".step", ".stp", ".iges", ".igs", ".brep")
 _JSON_FORMAT = "nervecore.curves"
 _JSON_VERSION = 1
-# Dense samples written for every curve are at most this far apart (file units).
-_SAMPLE_SPACING = 0.005
+#: Default distance between dense samples, as a fraction of the part's bounding-box diagonal.
+DEFAULT_SPACING = 0.005
+#: Dense samples per curve at most (a curve many diagonals long is not drawn finer than this).
+MAX_SAMPLES = 1000
+#: The JSON Schema of the ``nervecore.curves`` JSON file, shipped in the package.
+JSON_SCHEMA = Path(__file__).with_name("curves.schema.json")
 
 
 @contextlib.contextmanager
@@ -65,79 +72,180 @@ def _curve_format(path: Path) -> str:
     return ext
 
 
-def save_curves(path: str | os.PathLike, curves: "List[Curve]", pwl: "Optional[PWL]" = None) -> Path:
+def sample_counts(curves, spacing: Optional[float] = None, size: Optional[float] = None,
+                  max_samples: int = MAX_SAMPLES) -> List[int]:
+    """Dense samples per curve: ``spacing`` x ``size`` apart (at least 2, at most ``max_samples``).
+
+    ``spacing`` is a fraction of ``size``, the part's bounding-box diagonal (default
+    :data:`DEFAULT_SPACING`); ``size`` defaults to the diagonal of the curves' own bounding box.
+    The counts depend on the part's shape only, not on its units.
+    """
+    import math
+
+    spacing = DEFAULT_SPACING if spacing is None else float(spacing)
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing must be a positive fraction of the part's diagonal, got {spacing!r}")
+    if int(max_samples) < 2:
+        raise ValueError(f"max_samples must be at least 2, got {max_samples!r}")
+    curves = list(curves)
+    if size is None:
+        size = curves_diagonal(curves)
+    size = float(size)
+    if not (math.isfinite(size) and size >= 0):
+        raise ValueError(f"the part's size must be finite, got {size!r}")
+    out = []
+    for c in curves:
+        ratio = c.length / size if size > 0 else 0.0  # the curve's length in diagonals
+        n = ratio / spacing if math.isfinite(ratio) else float(max_samples)
+        out.append(int(min(max(2, math.ceil(n) + 1), int(max_samples))) if math.isfinite(n) else int(max_samples))
+    return out
+
+
+def curves_diagonal(curves, pwl=None) -> float:
+    """Bounding-box diagonal of curves (their ends and a few samples) and a PWL's vertices."""
+    import numpy as np
+
+    parts = [c.sample(9) for c in curves]
+    if pwl is not None and pwl.num_vertices:
+        parts.append(pwl.vertices)
+    if not parts:
+        return 0.0
+    a = np.concatenate(parts)
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    ext = hi - lo
+    m = float(np.abs(ext).max())
+    return float(m * np.linalg.norm(ext / m)) if m > 0 else 0.0  # scaled: no overflow for huge parts
+
+
+def save_curves(path: str | os.PathLike, curves: "List[Curve]", pwl: "Optional[PWL]" = None, *,
+                spacing: Optional[float] = None, size: Optional[float] = None, samples: bool = True,
+                max_samples: int = MAX_SAMPLES, binary: bool = False, units: str = "none") -> Path:
     """Write curves (and optionally the PWL graph they came from) atomically; the extension
     picks the format:
 
-    - ``.json``: ``{"format": "nervecore.curves", "version": 1, "pwl": {"vertices", "edges"},
-      "curves": [{"kind", "closed", "params", "points"}]}`` - parameters plus dense samples
-      (<= 0.005 apart); ``pwl`` is null when not given. Reads back exactly.
+    - ``.json``: ``{"format": "nervecore.curves", "version": 1, "spacing", "pwl": {"vertices",
+      "edges"}, "curves": [{"kind", "closed", "params", "points"}]}`` - parameters plus dense
+      samples; ``pwl`` is null when not given; ``samples=False`` leaves the samples out
+      (parametric data alone). Reads back exactly; the JSON Schema is :data:`JSON_SCHEMA`.
     - ``.obj``: ``v`` records and one ``l`` polyline record per curve (object ``curve_<i>``),
       the PWL edges as two-vertex ``l`` records in object ``pwl``.
-    - ``.ply`` (ASCII): a vertex element and an edge element whose ``curve`` property numbers
-      the curve of each polyline edge (-1 for PWL edges).
+    - ``.ply`` (ASCII, or binary little-endian with ``binary=True``): a vertex element and an
+      edge element whose ``curve`` property numbers the curve of each polyline edge (-1 for
+      PWL edges).
+    - ``.step`` / ``.stp``, ``.iges`` / ``.igs``, ``.brep``: exact B-Rep edges through
+      OpenCascade (:func:`save_step`; ``pwl`` is not written); ``units`` labels the file.
 
-    OBJ and PLY keep the dense polylines only; :func:`load_curves` returns them as degree-1
-    B-splines. Returns the path written.
+    Dense samples are ``spacing`` x ``size`` apart: ``spacing`` a fraction of the part's
+    bounding-box diagonal ``size`` (default :data:`DEFAULT_SPACING`; ``size`` defaults to the
+    diagonal of the curves and the PWL), at most ``max_samples`` per curve - so a file's size
+    does not depend on the part's units. OBJ and PLY keep the dense polylines only;
+    :func:`load_curves` returns them as degree-1 B-splines. Returns the path written.
     """
     from .curves import Curve
 
     path = Path(path)
-    fmt = _curve_format(path)
+    ext = path.suffix.lower()
+    if ext not in SAVE_FORMATS:
+        raise ValueError(f"{path}: unknown curve file type {ext!r}; use one of {', '.join(SAVE_FORMATS)}")
     curves = list(curves)
     for i, c in enumerate(curves):
         if not isinstance(c, Curve):
             raise ValueError(f"{path}: curve {i} is a {type(c).__name__}, not a nervecore Curve")
-    samples = [c.sample_spacing(_SAMPLE_SPACING) for c in curves]
+    if ext not in CURVE_FORMATS:
+        return save_step(path, curves, units=units)
+    fmt = ext
+    if not samples and fmt != ".json":
+        raise ValueError(f"{path}: {fmt[1:].upper()} files hold the dense samples only; "
+                         "without samples use .json or a CAD format")
+    if size is None:
+        size = curves_diagonal(curves, pwl)
+    try:
+        counts = sample_counts(curves, spacing, size, max_samples)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    step = (DEFAULT_SPACING if spacing is None else float(spacing)) * float(size)
     if fmt == ".json":
         import json
 
         doc = {
             "format": _JSON_FORMAT,
             "version": _JSON_VERSION,
+            "spacing": step if samples else None,
             "pwl": None if pwl is None else {"vertices": pwl.vertices.tolist(), "edges": pwl.edges.tolist()},
-            "curves": [dict(c.to_dict(), points=s.tolist()) for c, s in zip(curves, samples)],
+            "curves": [dict(c.to_dict(), points=c.sample(n).tolist()) if samples else c.to_dict()
+                       for c, n in zip(curves, counts)],
         }
+        text = json.dumps(doc, allow_nan=False, separators=(",", ":"))
         with atomic_write(path, "w") as fh:
-            json.dump(doc, fh, allow_nan=False)
+            fh.write(text)
         return path
-    lines: List[str] = []
-    if fmt == ".obj":
-        lines.append("# nervecore feature curves: one polyline per curve, PWL edges in object 'pwl'")
-        base = 1
-        for i, s in enumerate(samples):
-            lines.append(f"o curve_{i}")
-            lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in s.tolist())
-            idx = list(range(base, base + len(s)))
-            if curves[i].closed:
-                idx[-1] = idx[0]  # the repeated end point is the first vertex
-            lines.append("l " + " ".join(map(str, idx)))
-            base += len(s)
-        if pwl is not None and pwl.num_vertices:
-            lines.append("o pwl")
-            lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in pwl.vertices.tolist())
-            lines.extend(f"l {a + base} {b + base}" for a, b in pwl.edges.tolist())
-    else:
-        verts: List[List[float]] = []
-        edges: List[Tuple[int, int, int]] = []
-        for i, s in enumerate(samples):
-            start = len(verts)
-            verts.extend(s.tolist())
-            for k in range(len(s) - 1):
-                edges.append((start + k, start + k + 1, i))
-        if pwl is not None:
-            start = len(verts)
-            verts.extend(pwl.vertices.tolist())
-            edges.extend((a + start, b + start, -1) for a, b in pwl.edges.tolist())
-        lines += ["ply", "format ascii 1.0", "comment nervecore feature curves (edge curve = -1: PWL edge)",
-                  f"element vertex {len(verts)}", "property float64 x", "property float64 y", "property float64 z",
-                  f"element edge {len(edges)}", "property int32 vertex1", "property int32 vertex2",
-                  "property int32 curve", "end_header"]
-        lines.extend(f"{x:.17g} {y:.17g} {z:.17g}" for x, y, z in verts)
-        lines.extend(f"{a} {b} {c}" for a, b, c in edges)
+    sampled = [c.sample(n) for c, n in zip(curves, counts)]
+    if fmt == ".ply":
+        return _save_ply(path, curves, sampled, pwl, binary)
+    lines: List[str] = ["# nervecore feature curves: one polyline per curve, PWL edges in object 'pwl'"]
+    base = 1
+    for i, s in enumerate(sampled):
+        lines.append(f"o curve_{i}")
+        lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in s.tolist())
+        idx = list(range(base, base + len(s)))
+        if curves[i].closed:
+            idx[-1] = idx[0]  # the repeated end point is the first vertex
+        lines.append("l " + " ".join(map(str, idx)))
+        base += len(s)
+    if pwl is not None and pwl.num_vertices:
+        lines.append("o pwl")
+        lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in pwl.vertices.tolist())
+        lines.extend(f"l {a + base} {b + base}" for a, b in pwl.edges.tolist())
     with atomic_write(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return path
+
+
+def _save_ply(path: Path, curves, sampled, pwl, binary: bool) -> Path:
+    import numpy as np
+
+    verts = [s for s in sampled]
+    edges = []
+    start = 0
+    for i, s in enumerate(sampled):
+        k = np.arange(start, start + len(s) - 1)
+        edges.append(np.stack([k, k + 1, np.full(len(k), i)], axis=1))
+        start += len(s)
+    if pwl is not None and pwl.num_vertices:
+        verts.append(pwl.vertices)
+        edges.append(np.column_stack([pwl.edges + start, np.full(len(pwl.edges), -1)]))
+    v = np.concatenate(verts).astype(np.float64) if verts else np.zeros((0, 3))
+    e = np.concatenate(edges).astype(np.int32) if edges else np.zeros((0, 3), np.int32)
+    header = "\n".join(["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
+                        "comment nervecore feature curves (edge curve = -1: PWL edge)",
+                        f"element vertex {len(v)}", "property float64 x", "property float64 y", "property float64 z",
+                        f"element edge {len(e)}", "property int32 vertex1", "property int32 vertex2",
+                        "property int32 curve", "end_header"]) + "\n"
+    with atomic_write(path, "wb") as fh:
+        fh.write(header.encode("ascii"))
+        if binary:
+            fh.write(v.astype("<f8").tobytes())
+            fh.write(e.astype("<i4").tobytes())
+        else:
+            np.savetxt(fh, v, fmt="%.17g")
+            np.savetxt(fh, e, fmt="%d")
+    return path
+
+
+def save_step(path: str | os.PathLike, curves: "List[Curve]", units: str = "none", format: Optional[str] = None) -> Path:
+    """Curves as exact B-Rep edges in a STEP file (or IGES / BRep by ``format`` or extension).
+
+    Lines, circles, arcs (trimmed circles) and B-splines (the fitted knots and control
+    points) become one edge each, junctions shared vertices, all in one compound, with the
+    numbers unchanged and the file labelled ``units`` (``"mm"``, ``"m"``, ``"inch"``, or
+    ``"none"``: the formats' default label, millimetres). Needs OpenCascade
+    (``pip install 'nervecore[cad]'``). Returns the path written.
+    """
+    from .cad_export import cad_format, write_cad
+
+    path = Path(path)
+    fmt = format or cad_format(path) or "step"
+    return write_cad(path, curves, fmt, units)
 
 
 def load_curves(path: str | os.PathLike) -> "Tuple[List[Curve], Optional[PWL]]":
@@ -152,15 +260,15 @@ def load_curves(path: str | os.PathLike) -> "Tuple[List[Curve], Optional[PWL]]":
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such curve file")
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text file") from None
-    try:
+        if fmt == ".ply":
+            return _load_ply(path.read_bytes())
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise ValueError("not a text file") from None
         if fmt == ".json":
             return _load_json(text)
-        if fmt == ".obj":
-            return _load_obj(text)
-        return _load_ply(text)
+        return _load_obj(text)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     except (KeyError, IndexError, TypeError) as exc:
@@ -258,42 +366,62 @@ def _load_obj(text: str):
     return curves, pwl
 
 
-def _load_ply(text: str):
+_PLY_DTYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+               "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+               "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def _load_ply(raw: bytes):
     import numpy as np
 
     from .pwl import PWL
 
-    lines = text.splitlines()
-    if not lines or lines[0].strip() != "ply":
+    if raw.split(b"\n", 1)[0].strip() != b"ply":
         raise ValueError("not a PLY file (no 'ply' magic line)")
-    elements: List[Tuple[str, int, List[str]]] = []
-    body = None
-    for n, raw in enumerate(lines[1:], 2):
-        parts = raw.split()
+    end = raw.find(b"end_header")
+    if end < 0:
+        raise ValueError("PLY header has no end_header")
+    body = raw.find(b"\n", end) + 1 or len(raw)
+    elements: List[Tuple[str, int, List[Tuple[str, str]]]] = []
+    fmt = "ascii"
+    for n, line in enumerate(raw[:end].decode("ascii", errors="replace").splitlines()[1:], 2):
+        parts = line.split()
         if not parts:
             continue
-        if parts[0] == "format" and parts[1:2] != ["ascii"]:
-            raise ValueError(f"only ASCII PLY is supported, got format {' '.join(parts[1:])!r}")
+        if parts[0] == "format":
+            fmt = parts[1] if len(parts) > 1 else ""
+            if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                raise ValueError(f"unknown PLY format {' '.join(parts[1:])!r}")
         elif parts[0] == "element":
             elements.append((parts[1], int(parts[2]), []))
         elif parts[0] == "property":
             if not elements:
                 raise ValueError(f"line {n}: property before any element")
-            elements[-1][2].append(parts[-1])
-        elif parts[0] == "end_header":
-            body = n
-            break
-    if body is None:
-        raise ValueError("PLY header has no end_header")
-    rows = [r.split() for r in lines[body:] if r.strip()]
+            if parts[1] == "list" or parts[1] not in _PLY_DTYPES:
+                raise ValueError(f"line {n}: unsupported PLY property {' '.join(parts[1:])!r}")
+            elements[-1][2].append((parts[-1], _PLY_DTYPES[parts[1]]))
     data = {}
-    at = 0
-    for name, count, props in elements:
-        block = rows[at : at + count]
-        if len(block) < count:
-            raise ValueError(f"PLY element {name!r} promises {count} rows, file has {len(block)}")
-        data[name] = (props, np.asarray([_floats(r[: len(props)], f"PLY {name} row") for r in block]).reshape(count, len(props)))
-        at += count
+    if fmt == "ascii":
+        rows = [r.split() for r in raw[body:].decode("utf-8").splitlines() if r.strip()]
+        at = 0
+        for name, count, props in elements:
+            block = rows[at : at + count]
+            if len(block) < count:
+                raise ValueError(f"PLY element {name!r} promises {count} rows, file has {len(block)}")
+            data[name] = ([p for p, _ in props], np.asarray(
+                [_floats(r[: len(props)], f"PLY {name} row") for r in block]).reshape(count, len(props)))
+            at += count
+    else:
+        order = "<" if fmt == "binary_little_endian" else ">"
+        at = body
+        for name, count, props in elements:
+            dt = np.dtype([(p, order + t) for p, t in props])
+            if len(raw) - at < dt.itemsize * count:
+                raise ValueError(f"PLY element {name!r} promises {count} rows, the file is truncated")
+            rec = np.frombuffer(raw, dtype=dt, count=count, offset=at)
+            at += dt.itemsize * count
+            data[name] = ([p for p, _ in props], np.stack([rec[p].astype(np.float64) for p, _ in props], axis=1)
+                          if props else np.zeros((count, 0)))
     if "vertex" not in data:
         raise ValueError("PLY file has no vertex element")
     vp, vd = data["vertex"]

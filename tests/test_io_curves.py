@@ -10,7 +10,7 @@ import pytest
 
 from nervecore import PWL, Curve
 from nervecore.fitting import fit_bspline
-from nervecore.io import load_curves, save_curves
+from nervecore.io import DEFAULT_SPACING, curves_diagonal, load_curves, save_curves
 
 
 def _curves():
@@ -33,9 +33,10 @@ def test_json_round_trip_exact(tmp_path):
     p = save_curves(tmp_path / "c.json", cs, g)
     doc = json.loads(p.read_text())
     assert doc["format"] == "nervecore.curves" and doc["version"] == 1
+    assert doc["spacing"] == pytest.approx(DEFAULT_SPACING * curves_diagonal(cs, g))
     for rec, c in zip(doc["curves"], cs):
         pts = np.asarray(rec["points"])
-        assert np.linalg.norm(np.diff(pts, axis=0), axis=1).max() <= 0.005 + 1e-12
+        assert np.linalg.norm(np.diff(pts, axis=0), axis=1).max() <= doc["spacing"] * (1 + 1e-9)
         assert rec["kind"] == c.kind and rec["closed"] == c.closed
     back, g2 = load_curves(p)
     assert [c.kind for c in back] == [c.kind for c in cs]
@@ -59,7 +60,7 @@ def test_polyline_formats_keep_the_samples(tmp_path, ext):
     for a, b in zip(back, cs):
         assert a.length == pytest.approx(b.length, rel=1e-3)
         assert a.closed == b.closed
-        dense = b.sample_spacing(0.005)
+        dense = b.sample(2)
         assert np.allclose(a.start, dense[0], atol=1e-6) and np.allclose(a.end, dense[-1], atol=1e-6)
     assert g2.num_edges == 2 and np.allclose(np.sort(g2.vertices, axis=0), np.sort(g.vertices[:3], axis=0))
 
@@ -95,7 +96,7 @@ def test_failed_write_leaves_the_old_file(tmp_path):
         ("e.obj", "v 0 0 0\nl 1 7\n", "missing vertices"),
         ("f.obj", "v 0 0 x\n", "bad number"),
         ("g.ply", "hello\n", "magic"),
-        ("h.ply", "ply\nformat binary_little_endian 1.0\nend_header\n", "ASCII"),
+        ("h.ply", "ply\nformat binary_middle_endian 1.0\nend_header\n", "unknown PLY format"),
         ("i.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n", "promises 3"),
     ],
 )
