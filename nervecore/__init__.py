@@ -22,6 +22,22 @@ from .transform import Normalization, normalization_for
 
 __version__ = "0.1.0"
 
+# Sub-packages reached as attributes (``nervecore.io.save_curves``, ``nervecore.data.read_points``)
+# without importing them, and what they import, until first use.
+_LAZY = ("io", "data", "plot", "evaluation", "samples", "cad_export")
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 __all__ = [
     "Curve",
     "Model",
@@ -30,10 +46,12 @@ __all__ = [
     "PWL",
     "Result",
     "create_model",
+    "data",
     "encode",
     "extract",
     "extract_curves",
     "from_grid",
+    "io",
     "load_model",
     "metrics",
     "normalization_for",

@@ -218,8 +218,9 @@ class _QuietStdout:
 def _write_step(shape, tmp: str, units: str) -> None:
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
-    from OCP.STEPControl import STEPControl_AsIs, STEPControl_Writer
+    from OCP.STEPControl import STEPControl_AsIs, STEPControl_Controller, STEPControl_Writer
 
+    STEPControl_Controller.Init_s()  # registers the write.step.* settings (else setting them does nothing)
     name = UNITS[units][0]
     keys = ("xstep.cascade.unit", "write.step.unit")
     saved = {k: Interface_Static.CVal_s(k) for k in keys}

@@ -95,6 +95,13 @@ class NerveGrid:
         if not isinstance(self.transform, Normalization):
             raise ValueError(f"NerveGrid.transform must be a Normalization, got {type(self.transform).__name__}")
 
+    def __repr__(self) -> str:
+        probs = "yes" if self.occupancy_prob is not None else "no"
+        t = self.transform
+        frame = "identity" if t.is_identity else f"scale={t.scale:.4g}, center={np.round(t.center, 4).tolist()}"
+        return (f"NerveGrid(resolution={self.resolution}, occupied={int(np.count_nonzero(self.occupancy))}, "
+                f"probabilities={probs}, transform={frame})")
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def empty(cls, resolution: int) -> "NerveGrid":

@@ -38,17 +38,76 @@ class Result:
     raw_pwl: PWL
     timings: Dict[str, float] = field(default_factory=dict)
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the curves and the refined PWL (.json, .obj or .ply by extension), atomically."""
+    def save(self, path: str | os.PathLike, **options) -> Path:
+        """Write the curves and the refined PWL, atomically; the extension picks the format
+        (.json, .obj, .ply, or .step / .iges / .brep through OpenCascade). ``options`` go to
+        :func:`nervecore.io.save_curves` (``spacing``, ``size``, ``samples``, ``binary``, ``units``)."""
         from .io import save_curves
 
-        return save_curves(path, self.curves, pwl=self.pwl)
+        return save_curves(path, self.curves, pwl=self.pwl, **options)
 
     def plot(self, path: str | os.PathLike, points=None, title: str = "") -> Path:
         """A picture of the result (.png or .html), with the input ``points`` drawn faintly."""
         from .plot import save_plot
 
         return save_plot(path, points, self.pwl, self.curves, title)
+
+    def _polylines(self, spacing: Optional[float], max_samples: Optional[int]) -> List[np.ndarray]:
+        from .io import MAX_SAMPLES, curves_diagonal, sample_counts
+
+        counts = sample_counts(self.curves, spacing, curves_diagonal(self.curves, self.pwl), max_samples or MAX_SAMPLES)
+        return [c.sample(n) for c, n in zip(self.curves, counts)]
+
+    def to_trimesh(self, spacing: Optional[float] = None, max_samples: Optional[int] = None):
+        """The curves as a ``trimesh.path.Path3D``: one polyline entity per curve (dense samples
+        ``spacing`` x the part's diagonal apart, as :func:`nervecore.io.save_curves`), vertices in
+        the input's frame; ``metadata["kinds"]`` lists the curves' kinds. Needs trimesh."""
+        try:
+            from trimesh.path import Path3D
+            from trimesh.path.entities import Line
+        except ImportError as exc:
+            raise ImportError("Result.to_trimesh needs trimesh: pip install 'nervecore[mesh]'") from exc
+        parts = self._polylines(spacing, max_samples)
+        entities, start = [], 0
+        for c, s in zip(self.curves, parts):
+            idx = np.arange(start, start + len(s))
+            if c.closed:
+                idx[-1] = idx[0]  # a closed curve ends on its first vertex
+            entities.append(Line(points=idx))
+            start += len(s)
+        vertices = np.concatenate(parts) if parts else np.zeros((0, 3))
+        return Path3D(entities=entities, vertices=vertices, process=False,
+                      metadata={"kinds": [c.kind for c in self.curves]})
+
+    def to_open3d(self, spacing: Optional[float] = None, max_samples: Optional[int] = None):
+        """The curves as an ``open3d.geometry.LineSet`` (segments of the dense samples, coloured
+        by kind as the plots are). Needs open3d."""
+        try:
+            import open3d as o3d
+        except ImportError as exc:
+            raise ImportError("Result.to_open3d needs open3d: pip install open3d") from exc
+        from .plot import KIND_COLORS
+
+        parts = self._polylines(spacing, max_samples)
+        lines, colors, start = [], [], 0
+        for c, s in zip(self.curves, parts):
+            k = np.arange(start, start + len(s) - 1)
+            lines.append(np.stack([k, k + 1], axis=1))
+            hexc = KIND_COLORS.get(c.kind, "#000000").lstrip("#")
+            colors.append(np.tile([int(hexc[i:i + 2], 16) / 255.0 for i in (0, 2, 4)], (len(k), 1)))
+            start += len(s)
+        ls = o3d.geometry.LineSet()
+        ls.points = o3d.utility.Vector3dVector(np.concatenate(parts) if parts else np.zeros((0, 3)))
+        ls.lines = o3d.utility.Vector2iVector(np.concatenate(lines).astype(np.int32) if lines else np.zeros((0, 2), np.int32))
+        ls.colors = o3d.utility.Vector3dVector(np.concatenate(colors) if colors else np.zeros((0, 3)))
+        return ls
+
+    def __repr__(self) -> str:
+        kinds: Dict[str, int] = {}
+        for c in self.curves:
+            kinds[c.kind] = kinds.get(c.kind, 0) + 1
+        mix = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
+        return f"Result({len(self.curves)} curves{f' ({mix})' if mix else ''}, pwl={self.pwl!r}, grid={self.grid!r})"
 
 
 def _to_input_frame(grid: NerveGrid, pwl: PWL) -> PWL:
@@ -99,12 +158,14 @@ def extract(
     (``Model.predict(points, tta=K)``; 1 = off).
     """
     from .model import check_points, check_tta, load_model
+    from .transform import check_scale
 
     pts = check_points(points)
     k = check_tta(tta)
     t0 = time.perf_counter()
     if model is None:
         model = load_model(backend, weights)
+    check_scale(pts, model.resolution)
     t1 = time.perf_counter()
     grid = model.predict(pts) if k == 1 else model.predict(pts, tta=k)
     t2 = time.perf_counter()

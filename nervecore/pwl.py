@@ -48,6 +48,9 @@ class PWL:
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "edges", e)
 
+    def __repr__(self) -> str:
+        return f"PWL({self.num_vertices} vertices, {self.num_edges} edges)"
+
     # ------------------------------------------------------------------ basic queries
     @classmethod
     def empty(cls) -> "PWL":

@@ -11,7 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Normalization", "normalization_for"]
+__all__ = ["Normalization", "normalization_for", "check_scale", "MAX_MAGNITUDE"]
+
+#: Coordinates and sizes are kept within 1/MAX_MAGNITUDE .. MAX_MAGNITUDE, where every length,
+#: squared distance and grid step of the pipeline is a normal float64.
+MAX_MAGNITUDE = 1e150
 
 
 def _vec3(value) -> np.ndarray:
@@ -78,3 +82,27 @@ def normalization_for(points: np.ndarray, extent: float = 0.9) -> Normalization:
     half = float((hi - lo).max()) / 2.0
     scale = extent / half if half > 0 else 1.0
     return Normalization(center=(lo + hi) / 2.0, scale=scale)
+
+
+def check_scale(points: np.ndarray, resolution: int = 32, name: str = "points") -> float:
+    """The cloud's longest bounding-box side, or a one-line ``ValueError`` when no float64 grid
+    can represent the part: all points equal, a size or offset beyond 1e150 (or a size below
+    1e-150), or a size so small next to the coordinates that a cube of the ``resolution``^3
+    grid spans fewer than a million float steps. Any unit from 1e-6 to 1e6 passes."""
+    pts = np.asarray(points, dtype=np.float64)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        side = float((hi - lo).max())
+    mag = float(np.abs(np.concatenate([lo, hi])).max())
+    if not side > 0:
+        raise ValueError(f"{name}: all {len(pts)} points are the same point; no part to find curves on")
+    if not (np.isfinite(side) and side <= MAX_MAGNITUDE and mag <= MAX_MAGNITUDE):
+        raise ValueError(f"{name}: coordinates up to {mag:.3g} (size {side:.3g}) are beyond what the grid "
+                         f"can represent (at most {MAX_MAGNITUDE:g}); rescale the part")
+    if side < 1.0 / MAX_MAGNITUDE:
+        raise ValueError(f"{name}: the part is {side:.3g} across, below what the grid can represent "
+                         f"(at least {1.0 / MAX_MAGNITUDE:g}); rescale it")
+    if side / resolution < 1e6 * np.spacing(mag):
+        raise ValueError(f"{name}: the part is {side:.3g} across at coordinates up to {mag:.3g}: too small "
+                         "for float64 there (move it nearer the origin or rescale it)")
+    return side

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from nervecore.data import from_abc, read_points, write_points
-from nervecore.data.readers import MIN_POINTS, read_obj_mesh
+from nervecore.data.readers import MIN_POINTS, read_mesh, read_obj_mesh
 
 FORMATS = [".ply", ".xyz", ".txt", ".npy", ".npz", ".obj"]
 
@@ -63,8 +63,12 @@ def _ply(path, fmt, verts, extra_before=False):
 @pytest.mark.parametrize("extra_before", [False, True])
 def test_ply_formats_with_extra_properties(tmp_path, fmt, extra_before):
     verts = np.random.default_rng(1).normal(size=(80, 3))
-    got = read_points(_ply(tmp_path / "a.ply", fmt, verts, extra_before))
-    np.testing.assert_array_equal(got, verts)
+    path = _ply(tmp_path / "a.ply", fmt, verts, extra_before)
+    # the file has a face: a mesh, so its vertices come back only when asked for
+    np.testing.assert_array_equal(read_points(path, mesh="vertices"), verts)
+    v, t = read_mesh(path)
+    np.testing.assert_array_equal(v, verts)
+    assert t.tolist() == [[0, 1, 2]]
 
 
 def test_xyz_with_normals_and_comments(tmp_path):
@@ -82,16 +86,17 @@ def test_obj_vertices_only(tmp_path):
     lines = ["# obj", "o part"] + [f"v {x!r} {y!r} {z!r} 0.5 0.5 0.5" for x, y, z in pts.tolist()]
     lines += ["vn 0 0 1", "vt 0 0", "f 1/1/1 2/1/1 3/1/1"]
     (tmp_path / "m.obj").write_text("\n".join(lines) + "\n")
-    np.testing.assert_array_equal(read_points(tmp_path / "m.obj"), pts)
+    np.testing.assert_array_equal(read_points(tmp_path / "m.obj", mesh="vertices"), pts)
+    assert read_mesh(tmp_path / "m.obj")[1].tolist() == [[0, 1, 2]]
 
 
 def test_read_errors(tmp_path):
     good = np.zeros((100, 3))
     with pytest.raises(FileNotFoundError, match="missing.ply: no such file"):
         read_points(tmp_path / "missing.ply")
-    (tmp_path / "a.stl").write_text("solid")
+    (tmp_path / "a.dxf").write_text("0\nSECTION")
     with pytest.raises(ValueError, match="unknown point-cloud format"):
-        read_points(tmp_path / "a.stl")
+        read_points(tmp_path / "a.dxf")
     (tmp_path / "four.xyz").write_text("1 2 3 4\n" * 100)
     with pytest.raises(ValueError, match="4 columns"):
         read_points(tmp_path / "four.xyz")

@@ -219,3 +219,16 @@ def test_save_curves_writes_cad_by_extension_and_errors_name_the_file(tmp_path):
     with pytest.raises(ValueError, match="tiny.step.*below OpenCascade's tolerance"):
         save_step(tmp_path / "tiny.step", [Curve.line([0, 0, 0], [1e-9, 0, 0])])
     assert not (tmp_path / "tiny.step").exists()
+
+
+def test_units_in_a_fresh_process(tmp_path):
+    """The first STEP written by a process gets its unit too (OpenCascade registers the
+    settings only when its STEP controller starts)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "l.step"
+    code = ("import sys; from nervecore import Curve; from nervecore.io import save_step; "
+            "save_step(sys.argv[1], [Curve.line([0, 0, 0], [1, 2, 3])], units='inch')")
+    subprocess.run([sys.executable, "-c", code, str(out)], check=True, capture_output=True, timeout=120)
+    assert "CONVERSION_BASED_UNIT('INCH'" in out.read_text()

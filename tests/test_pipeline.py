@@ -151,5 +151,5 @@ def test_extract_command(tmp_path, part, tiny_weights, capsys):
     assert main(["extract", str(src), "-o", str(tmp_path / "h.json"), "--backend", "nope"]) == 2
     assert "unknown backend" in capsys.readouterr().err
     assert main(["extract", str(src), "--weights", str(tiny_weights), "--format", "obj"]) == 0
-    assert (tmp_path / "part.curves.obj").is_file()
+    assert (tmp_path / "part.xyz.curves.obj").is_file()  # the default name keeps the input's extension
     del err

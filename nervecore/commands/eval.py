@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 EXAMPLES = """examples:
@@ -57,7 +56,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nervecore.cli import UsageError
+    from nervecore.cli import UsageError, say
     from nervecore.evaluation import (evaluate, format_table, format_worst, group_scores, gt_predictor,
                                       load_shapes, network_predictor, scores_to_json, summarise,
                                       teacher_forced_grid)
@@ -102,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     def progress(score):
         done.append(score)
         status = f"FAILED ({score.error})" if score.failed else f"PWL HD {score.pwl_hd:.4f}, {score.curves} curves"
-        print(f"  [{len(done)}/{len(shapes)}] {score.name}: {status}", file=sys.stderr, flush=True)
+        say(args, f"  [{len(done)}/{len(shapes)}] {score.name}: {status}")
 
     scores = evaluate(shapes, predict, noise=args.noise, n_points=args.points, resolution=resolution,
                       seed=args.seed, progress=progress, **options)

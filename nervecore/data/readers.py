@@ -1,7 +1,9 @@
 """Reading and writing point clouds and samples; STEP files and ABC meshes as :class:`Shape`.
 
 * ``read_points`` / ``write_points``: .ply (ascii, binary little/big endian), .xyz/.txt,
-  .npy, .npz (key ``points``), .obj (vertices only).
+  .npy, .npz (key ``points``), .obj; a .ply / .obj with faces (and .stl / .off, read through
+  trimesh when it is installed) is a mesh, whose surface is sampled (``read_mesh`` gives the
+  mesh itself).
 * ``save_sample`` / ``load_sample``: the project's compressed .npz sample (points, curves,
   kinds, normals, transform); ``load_sample`` also reads the dev set's files.
 * ``from_step``: a STEP file through OpenCascade, with the ground truth of :mod:`.brep`.
@@ -14,7 +16,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
+import warnings
 from pathlib import Path
 from typing import Optional, Tuple
 
@@ -33,41 +37,101 @@ __all__ = [
     "save_sample",
     "load_sample",
     "read_obj_mesh",
+    "read_mesh",
+    "MESH_FORMATS",
+    "MESH_POINTS",
     "from_step",
     "from_abc",
 ]
 
 #: Fewer points than this cannot describe a part's surface.
 MIN_POINTS = 64
-POINT_FORMATS = (".ply", ".xyz", ".txt", ".npy", ".npz", ".obj")
+POINT_FORMATS = (".ply", ".xyz", ".txt", ".npy", ".npz", ".obj", ".stl", ".off")
+#: Formats read as meshes (.ply / .obj only when they have faces); .stl / .off need trimesh.
+MESH_FORMATS = (".ply", ".obj", ".stl", ".off")
+#: Surface samples drawn from a mesh by default (the network's training clouds have 32768).
+MESH_POINTS = 32768
 SAMPLE_VERSION = 1
 
 
 # ----------------------------------------------------------------------------- point clouds
 
 
-def read_points(path, min_points: int = MIN_POINTS) -> np.ndarray:
-    """Points (N, 3) float64 from a .ply, .xyz/.txt, .npy, .npz (key ``points``) or .obj file.
+def read_points(path, min_points: int = MIN_POINTS, mesh: str = "sample", n_points: int = MESH_POINTS,
+                seed: int = 0, report=None) -> np.ndarray:
+    """Points (N, 3) float64 from a .ply, .xyz/.txt, .npy, .npz (key ``points``), .obj, .stl or .off file.
 
     .xyz/.txt files hold 3 columns (x y z) or 6 (x y z nx ny nz; the normals are dropped).
+    A file with faces (.ply / .obj with a face element, .stl, .off) is a mesh: with
+    ``mesh="sample"`` (the default) its surface is sampled, ``n_points`` area-weighted
+    points (``seed``), and ``report(message)`` is told so; ``mesh="vertices"`` returns its
+    vertices. A point cloud stays a point cloud. .stl and .off files are read with trimesh.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
+    if mesh not in ("sample", "vertices"):
+        raise ValueError(f"mesh must be 'sample' or 'vertices', got {mesh!r}")
     suffix = path.suffix.lower()
     readers = {".ply": _read_ply, ".xyz": _read_xyz, ".txt": _read_xyz, ".npy": _read_npy,
                ".npz": _read_npz, ".obj": _read_obj_vertices}
-    if suffix not in readers:
+    if suffix not in readers and suffix not in MESH_FORMATS:
         raise ValueError(f"{path}: unknown point-cloud format {suffix!r}; expected one of {POINT_FORMATS}")
     try:
-        pts = readers[suffix](path)
-    except ValueError as exc:
+        if suffix in MESH_FORMATS:
+            verts, tris = read_mesh(path)
+            if len(tris) == 0 or mesh == "vertices":
+                pts = verts
+            else:
+                pts = _sample_mesh(verts, tris, int(n_points), seed, path)
+                if report is not None:
+                    report(f"{path}: a mesh of {len(verts)} vertices and {len(tris)} triangles; "
+                           f"sampled {len(pts)} points of its surface (area-weighted)")
+        else:
+            pts = readers[suffix](path)
+    except (ValueError, ImportError) as exc:
         if str(exc).startswith(str(path)):
             raise
-        raise ValueError(f"{path}: cannot read points ({exc})") from exc
+        raise (ImportError if isinstance(exc, ImportError) else ValueError)(f"{path}: cannot read points ({exc})") from exc
     except Exception as exc:  # a corrupt file: say which and why, no deep traceback
         raise ValueError(f"{path}: cannot read points ({type(exc).__name__}: {exc})") from exc
     return _check_points(pts, path, min_points)
+
+
+def _sample_mesh(verts: np.ndarray, tris: np.ndarray, n: int, seed: int, path) -> np.ndarray:
+    if n < 1:
+        raise ValueError(f"n_points must be positive, got {n}")
+    if not np.all(np.isfinite(verts)):
+        raise ValueError(f"{path}: mesh vertices contain NaN or inf")
+    try:
+        pts, _ = sample_surface(verts, tris, n, np.random.default_rng(seed))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return pts
+
+
+def read_mesh(path) -> Tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and triangles (T, 3) of a .ply, .obj, .stl or .off file (T = 0 for a
+    point cloud); polygons are fanned into triangles. .stl and .off need trimesh."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        return read_obj_mesh(path)
+    if suffix == ".ply":
+        return _read_ply(path, faces=True)
+    if suffix in (".stl", ".off"):
+        try:
+            import trimesh
+        except ImportError:
+            raise ImportError(f"{path}: reading {suffix} files needs trimesh: pip install 'nervecore[mesh]'") from None
+        try:
+            m = trimesh.load(str(path), file_type=suffix[1:], force="mesh", process=False)
+        except Exception as exc:
+            raise ValueError(f"{path}: not a readable {suffix} mesh ({type(exc).__name__}: {exc})") from None
+        return np.asarray(m.vertices, dtype=np.float64).reshape(-1, 3), np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
+    raise ValueError(f"{path}: not a mesh format ({', '.join(MESH_FORMATS)})")
 
 
 def _check_points(pts, path, min_points: int) -> np.ndarray:
@@ -97,27 +161,52 @@ def _read_npz(path: Path) -> np.ndarray:
 
 
 def _read_xyz(path: Path) -> np.ndarray:
+    """np.loadtxt's C parser on the whole file (commas as separators allowed); the
+    line-by-line reader below only runs to name the line of a malformed file."""
+    import io
+
+    arr = None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # an empty file: the checks below say so
+        try:
+            arr = np.loadtxt(path, comments="#", dtype=np.float64, ndmin=2, encoding="utf-8")
+        except (ValueError, UnicodeDecodeError):
+            with open(path, "r", encoding="utf-8", errors="strict") as fh:
+                text = fh.read()
+            if "," in text:
+                try:
+                    arr = np.loadtxt(io.StringIO(text.replace(",", " ")), comments="#", dtype=np.float64, ndmin=2)
+                except ValueError:
+                    pass
+    if arr is None or (arr.size and arr.shape[1] not in (3, 6)):
+        with open(path, "r", encoding="utf-8", errors="strict") as fh:
+            return _read_xyz_lines(path, fh.read().replace(",", " "))
+    if arr.size == 0:
+        return arr.reshape(-1, 3)
+    return np.ascontiguousarray(arr[:, :3])
+
+
+def _read_xyz_lines(path: Path, text: str) -> np.ndarray:
     rows = []
     ncols = None
-    with open(path, "r", encoding="utf-8", errors="strict") as fh:
-        for lineno, line in enumerate(fh, 1):
-            line = line.split("#", 1)[0].strip()
-            if not line:
-                continue
-            fields = line.replace(",", " ").split()
-            if ncols is None:
-                ncols = len(fields)
-                if ncols not in (3, 6):
-                    raise ValueError(
-                        f"{path}: line {lineno} has {ncols} columns; expected 3 (x y z) or 6 (x y z nx ny nz)"
-                    )
-            elif len(fields) != ncols:
-                raise ValueError(f"{path}: line {lineno} has {len(fields)} columns, earlier lines {ncols}")
-            try:
-                rows.append([float(v) for v in fields[:3]])
-            except ValueError:
-                raise ValueError(f"{path}: line {lineno} is not numeric: {line[:60]!r}") from None
-    return np.array(rows, dtype=np.float64).reshape(-1, 3)
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.split()
+        if ncols is None:
+            ncols = len(fields)
+            if ncols not in (3, 6):
+                raise ValueError(
+                    f"{path}: line {lineno} has {ncols} columns; expected 3 (x y z) or 6 (x y z nx ny nz)"
+                )
+        elif len(fields) != ncols:
+            raise ValueError(f"{path}: line {lineno} has {len(fields)} columns, earlier lines {ncols}")
+        try:
+            rows.append([float(v) for v in fields[:ncols]])
+        except ValueError:
+            raise ValueError(f"{path}: line {lineno} is not numeric: {line[:60]!r}") from None
+    return np.array(rows, dtype=np.float64).reshape(-1, ncols or 3)[:, :3]
 
 
 def _read_obj_vertices(path: Path) -> np.ndarray:
@@ -129,30 +218,52 @@ def read_obj_mesh(path, faces: bool = True) -> Tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    verts, tris = [], []
     with open(path, "r", encoding="utf-8", errors="replace") as fh:
-        for lineno, line in enumerate(fh, 1):
-            if line.startswith("v "):
-                fields = line.split()
-                if len(fields) < 4:
-                    raise ValueError(f"{path}: line {lineno}: a vertex needs x y z")
-                try:
-                    verts.append((float(fields[1]), float(fields[2]), float(fields[3])))
-                except ValueError:
-                    raise ValueError(f"{path}: line {lineno} is not numeric: {line.strip()[:60]!r}") from None
-            elif faces and line.startswith("f "):
-                try:
-                    idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
-                except ValueError:
-                    raise ValueError(f"{path}: line {lineno}: bad face {line.strip()[:60]!r}") from None
-                n = len(verts)
-                idx = [i - 1 if i > 0 else n + i for i in idx]
-                for k in range(1, len(idx) - 1):
-                    tris.append((idx[0], idx[k], idx[k + 1]))
-    v = np.array(verts, dtype=np.float64).reshape(-1, 3)
-    t = np.array(tris, dtype=np.int64).reshape(-1, 3)
+        lines = fh.read().splitlines()
+    vlines = [ln[2:] for ln in lines if ln.startswith("v ")]
+    flines = [ln[2:] for ln in lines if ln.startswith("f ")] if faces else []
+    try:  # the C parser first; the loop below names the line of a malformed file
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            v = np.loadtxt(vlines, dtype=np.float64, usecols=(0, 1, 2), ndmin=2).reshape(-1, 3)
+        t = np.zeros((0, 3), dtype=np.int64)
+        if flines:
+            plain = [re.sub(r"/\S*", "", ln) for ln in flines]
+            t = np.loadtxt(plain, dtype=np.int64, ndmin=2)
+            if t.shape[1] != 3:
+                raise ValueError("not all triangles")
+            if not (t > 0).all():
+                raise ValueError("relative (negative) indices depend on the order: the loop reads them")
+            t = t - 1
+    except ValueError:
+        v, t = _read_obj_lines(path, lines, faces)
     if len(t) and (t.min() < 0 or t.max() >= len(v)):
         raise ValueError(f"{path}: a face refers to a vertex that does not exist")
+    return v, t
+
+
+def _read_obj_lines(path: Path, lines, faces: bool) -> Tuple[np.ndarray, np.ndarray]:
+    verts, tris = [], []
+    for lineno, line in enumerate(lines, 1):
+        if line.startswith("v "):
+            fields = line.split()
+            if len(fields) < 4:
+                raise ValueError(f"{path}: line {lineno}: a vertex needs x y z")
+            try:
+                verts.append((float(fields[1]), float(fields[2]), float(fields[3])))
+            except ValueError:
+                raise ValueError(f"{path}: line {lineno} is not numeric: {line.strip()[:60]!r}") from None
+        elif faces and line.startswith("f "):
+            try:
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+            except ValueError:
+                raise ValueError(f"{path}: line {lineno}: bad face {line.strip()[:60]!r}") from None
+            n = len(verts)
+            idx = [i - 1 if i > 0 else n + i for i in idx]
+            for k in range(1, len(idx) - 1):
+                tris.append((idx[0], idx[k], idx[k + 1]))
+    v = np.array(verts, dtype=np.float64).reshape(-1, 3)
+    t = np.array(tris, dtype=np.int64).reshape(-1, 3)
     return v, t
 
 
@@ -163,11 +274,13 @@ _PLY_TYPES = {
 }
 
 
-def _read_ply(path: Path) -> np.ndarray:
+def _read_ply(path: Path, faces: bool = False):
+    """Vertices of a PLY file; with ``faces``, ``(vertices, triangles)`` (T = 0 without a face
+    element right after the vertices; polygons fanned)."""
     with open(path, "rb") as fh:
         if fh.readline().strip() != b"ply":
             raise ValueError(f"{path}: not a PLY file (no 'ply' magic line)")
-        fmt, elements = None, []  # elements: [name, count, [(prop, type or ('list', ...))]]
+        fmt, elements = None, []  # elements: [name, count, [(prop, numpy type or 'list:COUNT:INDEX')]]
         while True:
             raw = fh.readline()
             if not raw:
@@ -185,7 +298,8 @@ def _read_ply(path: Path) -> np.ndarray:
                 if not elements:
                     raise ValueError(f"{path}: PLY property before any element")
                 if words[1] == "list":
-                    elements[-1][2].append((words[4], "list"))
+                    ct, it = _PLY_TYPES.get(words[2]), _PLY_TYPES.get(words[3])
+                    elements[-1][2].append((words[4], f"list:{ct}:{it}"))
                 else:
                     if words[1] not in _PLY_TYPES:
                         raise ValueError(f"{path}: unknown PLY property type {words[1]!r}")
@@ -198,31 +312,102 @@ def _read_ply(path: Path) -> np.ndarray:
         names = [p for p, _ in vertex[2]]
         if not all(c in names for c in "xyz"):
             raise ValueError(f"{path}: PLY vertices lack x, y or z (properties: {', '.join(names)})")
-        before = elements[: elements.index(vertex)]
+        at = elements.index(vertex)
+        before = elements[:at]
+        face = elements[at + 1] if faces and at + 1 < len(elements) and elements[at + 1][0] == "face" else None
+        if any(t.startswith("list") for _, t in vertex[2]):
+            raise ValueError(f"{path}: list properties on PLY vertices are not supported")
         if fmt == "ascii":
             skip = sum(e[1] for e in before)
             for _ in range(skip):
                 fh.readline()
-            if any(t == "list" for _, t in vertex[2]):
-                raise ValueError(f"{path}: list properties on PLY vertices are not supported")
             lines = [fh.readline() for _ in range(vertex[1])]
             data = np.array([ln.split() for ln in lines if ln.strip()], dtype=np.float64)
             if data.shape != (vertex[1], len(names)):
                 raise ValueError(f"{path}: PLY vertex data is truncated or malformed")
-            return data[:, [names.index(c) for c in "xyz"]]
-        endian = "<" if fmt == "binary_little_endian" else ">"
-        for e in before:
-            if any(t == "list" for _, t in e[2]):
-                raise ValueError(f"{path}: PLY element {e[0]!r} with lists before the vertices is not supported")
-            fh.seek(e[1] * np.dtype([(p, endian + t) for p, t in e[2]]).itemsize, os.SEEK_CUR)
-        if any(t == "list" for _, t in vertex[2]):
-            raise ValueError(f"{path}: list properties on PLY vertices are not supported")
-        dtype = np.dtype([(p, endian + t) for p, t in vertex[2]])
-        buf = fh.read(dtype.itemsize * vertex[1])
-        if len(buf) < dtype.itemsize * vertex[1]:
-            raise ValueError(f"{path}: PLY vertex data is truncated")
-        rec = np.frombuffer(buf, dtype=dtype)
-        return np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
+            verts = data[:, [names.index(c) for c in "xyz"]]
+            if not faces:
+                return verts
+            tris = _ply_faces_ascii(path, fh, face) if face else np.zeros((0, 3), np.int64)
+        else:
+            endian = "<" if fmt == "binary_little_endian" else ">"
+            for e in before:
+                if any(t.startswith("list") for _, t in e[2]):
+                    raise ValueError(f"{path}: PLY element {e[0]!r} with lists before the vertices is not supported")
+                fh.seek(e[1] * np.dtype([(p, endian + t) for p, t in e[2]]).itemsize, os.SEEK_CUR)
+            dtype = np.dtype([(p, endian + t) for p, t in vertex[2]])
+            buf = fh.read(dtype.itemsize * vertex[1])
+            if len(buf) < dtype.itemsize * vertex[1]:
+                raise ValueError(f"{path}: PLY vertex data is truncated")
+            rec = np.frombuffer(buf, dtype=dtype)
+            verts = np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
+            if not faces:
+                return verts
+            tris = _ply_faces_binary(path, fh.read(), face, endian) if face else np.zeros((0, 3), np.int64)
+    if len(tris) and (tris.min() < 0 or tris.max() >= len(verts)):
+        raise ValueError(f"{path}: a PLY face refers to a vertex that does not exist")
+    return verts, tris
+
+
+def _fan(polys) -> np.ndarray:
+    tris = [(p[0], p[k], p[k + 1]) for p in polys for k in range(1, len(p) - 1)]
+    return np.array(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def _face_list(path, face) -> int:
+    lists = [i for i, (_, t) in enumerate(face[2]) if t.startswith("list")]
+    if len(lists) != 1 or face[2][lists[0]][0] not in ("vertex_indices", "vertex_index"):
+        raise ValueError(f"{path}: PLY face element needs one vertex_indices list")
+    return lists[0]
+
+
+def _ply_faces_ascii(path, fh, face) -> np.ndarray:
+    li = _face_list(path, face)
+    lines = [fh.readline() for _ in range(face[1])]
+    rows = [ln.split() for ln in lines]
+    if len(rows) < face[1] or not all(rows[-1:]):
+        raise ValueError(f"{path}: PLY face data is truncated")
+    polys = []
+    for r in rows:
+        # properties before the list are one value each; the list is a count and that many indices
+        n = int(r[li])
+        polys.append([int(x) for x in r[li + 1: li + 1 + n]])
+    return _fan(polys)
+
+
+def _ply_faces_binary(path, buf: bytes, face, endian: str) -> np.ndarray:
+    li = _face_list(path, face)
+    _, ct, it = face[2][li][1].split(":")
+    if ct == "None" or it == "None":
+        raise ValueError(f"{path}: unknown PLY list types in the face element")
+    fields = []
+    for i, (name, t) in enumerate(face[2]):
+        fields.append((name, endian + t) if i != li else ("n", endian + ct))
+    # fast path: every face has as many corners as the first one
+    head = np.dtype(fields[: li + 1])
+    if len(buf) < head.itemsize:
+        raise ValueError(f"{path}: PLY face data is truncated")
+    k = int(np.frombuffer(buf, dtype=head, count=1)["n"][0])
+    full = np.dtype(fields[: li + 1] + [("idx", endian + it, (k,))] + fields[li + 1:])
+    if len(buf) >= full.itemsize * face[1]:
+        rec = np.frombuffer(buf, dtype=full, count=face[1])
+        if np.all(rec["n"] == k) and k >= 3:
+            idx = rec["idx"].astype(np.int64).reshape(-1, k)
+            return idx[:, [0, 1, 2]] if k == 3 else _fan(idx.tolist())
+    # mixed polygons: walk the records
+    pre, post = np.dtype(fields[:li + 1]), np.dtype(fields[li + 1:]) if li + 1 < len(fields) else None
+    size_it = np.dtype(endian + it).itemsize
+    at, polys = 0, []
+    for _ in range(face[1]):
+        if at + pre.itemsize > len(buf):
+            raise ValueError(f"{path}: PLY face data is truncated")
+        n = int(np.frombuffer(buf, dtype=pre, count=1, offset=at)["n"][0])
+        at += pre.itemsize
+        if at + n * size_it > len(buf):
+            raise ValueError(f"{path}: PLY face data is truncated")
+        polys.append(np.frombuffer(buf, dtype=endian + it, count=n, offset=at).tolist())
+        at += n * size_it + (post.itemsize if post is not None else 0)
+    return _fan(polys)
 
 
 def write_points(path, points, binary: bool = True) -> Path:
