@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 from .grid import NerveGrid, cube_index, lower_neighbour_occupied
 from .input_policy import DEFAULT_VOXEL, voxel_representatives
 from .metrics import surface_mask
+from .threads import knn_workers
 from .transform import Normalization, normalization_for
 
 __all__ = [
@@ -391,7 +392,7 @@ def _prepare(points, config: ModelConfig, transform: Optional[Normalization] = N
 def _neighbour_indices(g: np.ndarray, k: int) -> np.ndarray:
     """(N, k) int64 indices of each point's k nearest points (itself included; repeated when N < k)."""
     k_eff = min(k, len(g))
-    _, nn = cKDTree(g).query(g, k=k_eff)
+    _, nn = cKDTree(g).query(g, k=k_eff, workers=knn_workers(len(g)))
     nn = np.asarray(nn, dtype=np.int64).reshape(len(g), k_eff)
     if k_eff < k:
         nn = np.concatenate([nn, np.repeat(nn[:, :1], k - k_eff, axis=1)], axis=1)

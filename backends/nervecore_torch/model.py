@@ -9,6 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from nervecore.model import Model, NetworkInputs, NetworkOutputs, Targets, lower_neighbours
+from nervecore.threads import network_threads, torch_threads
 
 from .network import NerveNet, from_layout, to_layout
 
@@ -102,6 +103,10 @@ class TorchModel(Model):
                 p.copy_(from_layout(torch.from_numpy(np.asarray(weights[name], dtype=np.float32)), kind).to(p.device))
 
     def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
+        with torch_threads(torch, network_threads(training=False)):
+            return self._forward_threads(inputs, mask_e)
+
+    def _forward_threads(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray]) -> NetworkOutputs:
         r = inputs.resolution
         self.net.eval()
         dev = self.device
@@ -129,12 +134,13 @@ class TorchModel(Model):
         )
 
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
-        self.net.train()
-        self.optimizer.zero_grad(set_to_none=False)
-        parts = losses(self.net, inputs, targets)
-        parts["loss"].backward()
-        self.optimizer.step()
-        return {k: float(v.detach()) for k, v in parts.items()}
+        with torch_threads(torch, network_threads(training=True)):
+            self.net.train()
+            self.optimizer.zero_grad(set_to_none=False)
+            parts = losses(self.net, inputs, targets)
+            parts["loss"].backward()
+            self.optimizer.step()
+            return {k: float(v.detach()) for k, v in parts.items()}
 
     def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
         if self._optimizer is None:  # never stepped here: the loaded state, if any, unchanged

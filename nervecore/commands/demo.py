@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from ..threads import add_threads_option, set_threads
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -27,10 +29,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--weights", help="weight file for step 2 (default: the packaged model)")
     p.add_argument("--no-network", action="store_true", help="skip step 2")
     p.add_argument("--plot", help="write a picture of step 2's result (.png or .html)")
+    add_threads_option(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    set_threads(args.threads)
     import nervecore
     from nervecore.metrics import curve_distances, resample_curves
     from nervecore.samples import plate_with_hole

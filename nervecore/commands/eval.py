@@ -46,6 +46,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="average the network over K symmetric copies of each cloud (1..48; default: 1 = off); "
                         "C_e and D_p stay teacher-forced single passes")
     p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
+    from ..threads import add_threads_option
+
+    add_threads_option(p)
     p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
                    "(shapes without one: unknown)")
     p.add_argument("--worst", type=int, default=5, metavar="N",
@@ -62,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
                                       teacher_forced_grid)
     from nervecore.io import atomic_write
     from nervecore.metrics import MATCH_CD
+    from nervecore.threads import set_threads
 
+    set_threads(args.threads)  # before a backend is imported (XLA reads its flags then)
     if args.noise < 0:
         raise UsageError(f"--noise must be >= 0, got {args.noise}")
     if args.points is not None and args.points < 64:

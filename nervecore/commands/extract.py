@@ -67,6 +67,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tta", type=int, default=1, metavar="K",
                    help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
                         "about K times the network time; default: 1 = off)")
+    from ..threads import add_threads_option
+
+    add_threads_option(p)
     p.set_defaults(run=run)
 
 
@@ -145,6 +148,9 @@ def run(args: argparse.Namespace) -> int:
     points = read_points(args.input, n_points=args.mesh_points, report=lambda m: say(args, m))
     side = check_scale(points, name=str(args.input))
     t_read = time.perf_counter()
+    from nervecore.threads import set_threads
+
+    set_threads(args.threads)  # before the backend is imported (XLA reads its flags then)
     model = nervecore.load_model(args.backend, args.weights)
     if args.resolution is not None and args.resolution != model.resolution:
         raise UsageError(

@@ -21,6 +21,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from ..threads import add_threads_option, set_threads
+
 _EPILOG = """examples:
   nervecore train --data data/synth --backend torch --resolution 32 --width 32 --epochs 20 --out runs/r32
   nervecore train --data data/synth --epochs 40 --out runs/r32 --resume      # continue to epoch 40
@@ -77,6 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_option(p)
     p.set_defaults(run=run)
 
 
@@ -233,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.epochs < 1:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
+    set_threads(args.threads)
     out = Path(args.out)
     ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
     data = Path(args.data)
