@@ -134,12 +134,15 @@ def gt_predictor(resolution: int) -> Predictor:
 
 def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], predict: Predictor,
                    refine_options: Optional[dict] = None, curve_options: Optional[dict] = None,
-                   teacher_forced: Optional[Predictor] = None, match_cd: float = MATCH_CD) -> ShapeScore:
+                   teacher_forced: Optional[Predictor] = None, match_cd: float = MATCH_CD,
+                   on_result: Optional[Callable] = None) -> ShapeScore:
     """Score one shape; ``predict(points, curves) -> NerveGrid`` is the network or the GT oracle.
 
     ``teacher_forced(points, curves)``, when given, supplies the grid C_e and D_p are taken
     from (the paper's masks, see :func:`teacher_forced_grid`); R_o and P_o always come from
     ``predict``. ``match_cd`` is the CD below which a fitted and a GT curve match.
+    ``on_result(score, points, curves, result)``, when given, sees every shape that produced a
+    result (pictures of the evaluation).
     """
     score = ShapeScore(name, gt_curves=len(curves))
     t0 = time.perf_counter()
@@ -167,6 +170,8 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
         pass  # GT curves outside the prediction's grid: grid metrics undefined for this shape
     if result.raw_pwl.num_vertices == 0:
         score.failed, score.error = True, "no output"
+        if on_result is not None:
+            on_result(score, points, curves, result)
         return score
     # "PWL" is the grid's own PWL graph, as the paper and PI3DETR score NerVE's PWL curves;
     # "param" is the end product, after refinement and fitting.
@@ -177,6 +182,8 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
         score.param_cd, score.param_hd = curve_distances(np.concatenate(each), gt_pts)
     match = match_curves(each, gt_each, match_cd)
     score.matches, score.inst_p, score.inst_r, score.inst_f1 = match.matches, match.precision, match.recall, match.f1
+    if on_result is not None:
+        on_result(score, points, curves, result)
     return score
 
 

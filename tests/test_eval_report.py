@@ -100,3 +100,23 @@ def test_group_and_worst_helpers():
     assert summary["failures"] == ["c"] and summary["pwl_cd_median"] == pytest.approx(0.2)
     assert summary["pwl_cd"] == pytest.approx(0.2)
     assert format_worst(scores, 2, group="family").splitlines()[2].startswith("| a ")
+
+
+def test_eval_plot_writes_pictures_with_ground_truth_and_an_index(folder, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "report"
+    assert main(["eval", str(folder), "--gt", "--worst", "0", "--plot", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["index.html"] + [f"{n}.{e}" for n in ("p1", "p2", "s1", "u1") for e in ("png", "html")])
+    index = (out / "index.html").read_text()
+    assert "GT grid 32^3" in index and 'href="p1.html"' in index and 'src="s1.png"' in index
+    page = (out / "u1.html").read_text()
+    data = json.loads(page.split("const DATA = ", 1)[1].split(";\n", 1)[0])
+    assert len(data["gt"]) == 14 and all("distance" in c for c in data["curves"])
+    assert "wrote" in capsys.readouterr().err
+    # an earlier report is not replaced without --force; a file is no folder
+    assert main(["eval", str(folder), "--gt", "--plot", str(out)]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(["eval", str(folder), "--gt", "--plot", str(out), "--force", "-q"]) == 0
+    (tmp_path / "f").write_text("x")
+    assert main(["eval", str(folder), "--gt", "--plot", str(tmp_path / "f")]) == 2

@@ -51,7 +51,8 @@ def test_train_writes_checkpoints_logs_and_resumes(data, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "1", "--val", str(v)] + ARGS) == 0
     assert capsys.readouterr().out.strip() == str(run / "model.npz")
-    assert {p.name for p in run.iterdir()} == {"config.json", "checkpoint.npz", "model.npz", "log.jsonl"}
+    assert {p.name for p in run.iterdir()} == {"config.json", "checkpoint.npz", "model.npz", "log.jsonl", "curves.png"}
+    assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # losses and validation per epoch
     (row,) = _log(run)
     assert row["epoch"] == 1 and row["steps"] == 3 and np.isfinite(row["loss"])
     assert {"occupancy", "orientation", "point"} <= set(row)

@@ -23,6 +23,7 @@ EXAMPLES = """examples:
   nervecore eval DATA --tta 8                 (network averaged over 8 mirrored copies)
   nervecore eval DATA --gt --resolution 64    (post-processing on GT grids, no network)
   nervecore eval DATA --by family --worst 10  (a row per generator family, the 10 worst parts)
+  nervecore eval DATA --gt --plot report/          (per shape PNG + HTML with the ground truth, report/index.html)
 """
 
 
@@ -46,6 +47,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="average the network over K symmetric copies of each cloud (1..48; default: 1 = off); "
                         "C_e and D_p stay teacher-forced single passes")
     p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
+    p.add_argument("--plot", type=Path, metavar="DIR",
+                   help="also write pictures into DIR: per shape NAME.png and NAME.html (ground truth in its own "
+                        "colour, curves coloured by distance to it) and index.html with the tables")
+    p.add_argument("--force", action="store_true", help="replace the pictures of an earlier --plot DIR")
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -59,7 +64,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nervecore.cli import UsageError, say
+    from nervecore.cli import UsageError, say, warn
     from nervecore.evaluation import (evaluate, format_table, format_worst, group_scores, gt_predictor,
                                       load_shapes, network_predictor, scores_to_json, summarise,
                                       teacher_forced_grid)
@@ -83,8 +88,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--tta averages the network; it has no effect with --gt")
     if not args.data.is_dir():
         raise FileNotFoundError(f"{args.data}: no such folder")
+    plots = _plot_dir(args) if args.plot else None
     shapes = load_shapes(args.data)
     options = {"match_cd": match_cd}
+    if plots is not None:
+        options["on_result"] = plots
     if args.gt:
         resolution, predict, label = args.resolution, gt_predictor(args.resolution), f"GT grid {args.resolution}^3"
     else:
@@ -124,6 +132,11 @@ def run(args: argparse.Namespace) -> int:
     if args.worst:
         print(f"\nworst {args.worst} by PWL CD:")
         print(format_worst(scores, args.worst, group=args.by))
+    if plots is not None:
+        index = plots.write_index(scores, summary, label, groups)
+        for name, err in plots.errors.items():
+            warn(args, f"no pictures of {name}: {err}")
+        say(args, f"wrote {index} and the pictures of {len(plots.files)} shapes")
     if args.json:
         doc = {"summary": summary, "match_cd": match_cd, "shapes": scores_to_json(scores)}
         if args.by:
@@ -131,3 +144,29 @@ def run(args: argparse.Namespace) -> int:
         with atomic_write(args.json) as fh:
             json.dump(doc, fh, indent=1)
     return 0
+
+
+def _plot_dir(args):
+    """The --plot folder, checked before any work: creatable, writable, not holding an earlier
+    report unless --force; matplotlib for the PNGs."""
+    import os
+
+    from nervecore.cli import UsageError
+    from nervecore.eval_report import EvalPlots
+
+    d = args.plot
+    if d.exists() and not d.is_dir():
+        raise UsageError(f"--plot {d}: not a folder")
+    if (d / "index.html").exists() and not args.force:
+        raise UsageError(f"--plot {d} already holds a report (index.html); pass --force to replace it")
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise UsageError("--plot writes PNGs with matplotlib: pip install 'nervecore[plot]'") from None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--plot {d}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise UsageError(f"--plot {d}: the folder is not writable")
+    return EvalPlots(d)

@@ -5,7 +5,8 @@ state and counters, every epoch), ``model.npz`` (weights of the latest epoch, fo
 ``nervecore.load_model(backend, weights="RUN/model.npz")``) and ``log.jsonl`` (one JSON
 line per epoch: mean losses, seconds, and validation metrics on the ABC dev set when it is
 available: R_o, P_o, C_e, D_p and CD/HD of the raw PWL graph of the predicted grid under the dev
-set's protocol; with ``--val-pipeline``, those of the whole pipeline as ``nervecore eval``).
+set's protocol; with ``--val-pipeline``, those of the whole pipeline as ``nervecore eval``) and
+``curves.png`` (those losses and validation figures per epoch; needs matplotlib).
 ``--resume`` continues a run from its checkpoint up to ``--epochs``.
 """
 
@@ -229,6 +230,21 @@ def _append_log(path: Path, row: dict) -> None:
         os.fsync(fh.fileno())
 
 
+def _plot_log(args, log: Path, path: Path) -> None:
+    """``curves.png``: losses and validation figures per epoch, redrawn after every epoch
+    (skipped, with one warning, without matplotlib)."""
+    from nervecore.cli import warn
+
+    try:
+        from nervecore.plot import plot_training
+
+        plot_training(log, path)
+    except ImportError as exc:
+        if not getattr(args, "_warned_plot", False):
+            warn(args, f"no {path.name}: {exc}")
+            args._warned_plot = True
+
+
 def run(args: argparse.Namespace) -> int:
     from nervecore.cli import UsageError
     from nervecore.data import Dataset
@@ -342,6 +358,7 @@ def run(args: argparse.Namespace) -> int:
             row["val"] = (validate_pipeline if args.val_pipeline else validate)(model, val_shapes)
             row["val_seconds"] = round(time.perf_counter() - t1, 3)
         _append_log(log, row)
+        _plot_log(args, log, out / "curves.png")
         if not args.quiet:
             v = row.get("val") or {}
             fmt = lambda x: "n/a" if x is None else f"{x:.4g}"  # noqa: E731
