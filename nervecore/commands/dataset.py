@@ -1,4 +1,5 @@
-"""``nervecore dataset``: build training data (synthetic parts, ABC meshes, STEP files) and inspect it.
+"""``nervecore dataset``: build training data (synthetic parts, standard warehouse parts, ABC meshes,
+STEP files) and inspect it.
 
 ``build`` writes one compressed .npz per shape plus ``manifest.json`` into ``--out``; it is
 resumable (shapes already written are skipped) and never stops on a bad input (those are
@@ -15,6 +16,7 @@ from pathlib import Path
 
 _EPILOG = """examples:
   nervecore dataset build --source synthetic --count 1000 --out data/synth --workers 2 --seed 0
+  nervecore dataset build --source warehouse --count 600 --seed 1000 --out data/warehouse
   nervecore dataset build --source abc ~/abc/chunk0000 --out data/abc
   nervecore dataset build --source step parts/ --out data/step --points 16384
   nervecore dataset info data/synth"""
@@ -27,11 +29,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b = actions.add_parser("build", help="build a data set (one .npz per shape + manifest.json)",
                            formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
     b.add_argument("--source", nargs="+", required=True, metavar=("KIND", "DIR"),
-                   help="synthetic, or abc DIR / step DIR (DIR may also be given with --input)")
+                   help="synthetic, warehouse (standard parts; needs nervecore[parts]), or abc DIR / step DIR "
+                        "(DIR may also be given with --input)")
     b.add_argument("--input", default=None, help="input directory for abc and step sources")
     b.add_argument("--out", required=True, help="output directory (created; existing shapes are kept)")
-    b.add_argument("--count", type=int, default=None, help="number of shapes (required for synthetic)")
-    b.add_argument("--seed", type=int, default=0, help="first seed of synthetic parts; point-sampling seed otherwise")
+    b.add_argument("--count", type=int, default=None, help="number of shapes (required for synthetic and warehouse)")
+    b.add_argument("--seed", type=int, default=0,
+                   help="first seed of synthetic or warehouse parts; point-sampling seed otherwise")
     b.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     b.add_argument("--points", type=int, default=32768, help="points per shape (default 32768)")
     # the same value as nervecore.data.brep.DEFAULT_SHARP_ANGLE (a test checks), kept literal so
@@ -62,11 +66,11 @@ def run_build(args: argparse.Namespace) -> int:
     if len(rest) > 1 or (rest and args.input):
         raise UsageError("give one input directory, after --source KIND or with --input")
     input_dir = rest[0] if rest else args.input
-    if kind == "synthetic":
+    if kind in ("synthetic", "warehouse"):
         if input_dir:
-            raise UsageError("--source synthetic takes no input directory")
+            raise UsageError(f"--source {kind} takes no input directory")
         if args.count is None:
-            raise UsageError("--source synthetic needs --count N")
+            raise UsageError(f"--source {kind} needs --count N")
     elif input_dir is None:
         raise UsageError(f"--source {kind} needs an input directory: --source {kind} DIR")
     if args.points < 64:

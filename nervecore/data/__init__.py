@@ -5,6 +5,7 @@ OpenCascade (for synthetic parts and STEP files) is optional: install ``nervecor
 it is imported only when a function needs it.
 
     shape = synthetic_shape(seed=0)                    # a random part on a real B-Rep kernel
+    shape = warehouse_shape(seed=0)                    # a standard part (bd_warehouse: nervecore[parts])
     shape = from_step("part.step")                     # the same ground truth from a STEP file
     shape = from_abc("x_trimesh_000.obj", "x_features_000.yml")
     points = read_points("scan.ply")                   # .ply .xyz .txt .npy .npz .obj
@@ -19,6 +20,7 @@ from .dataset import Dataset, Sample, build, build_one, plan
 from .readers import from_abc, from_step, load_sample, read_points, save_sample, write_points
 from .shape import CURVE_KINDS, Shape
 from .synthetic import synthetic_shape
+from .warehouse import warehouse_shape
 
 __all__ = [
     "BRepOptions",
@@ -45,5 +47,6 @@ __all__ = [
     "save_sample",
     "shape_from_brep",
     "synthetic_shape",
+    "warehouse_shape",
     "write_points",
 ]

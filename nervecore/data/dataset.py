@@ -30,7 +30,7 @@ from .shape import Shape
 
 __all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build"]
 
-SOURCES = ("synthetic", "abc", "step")
+SOURCES = ("synthetic", "abc", "step", "warehouse")
 MANIFEST = "manifest.json"
 
 
@@ -61,7 +61,8 @@ class BuildReport:
 def plan(source: str, input_dir=None, count: Optional[int] = None, seed: int = 0) -> List[BuildItem]:
     """The work items of a build, in a fixed order.
 
-    synthetic: ``count`` parts with seeds ``seed, seed+1, ...``; step: every ``*.step``/``*.stp``
+    synthetic: ``count`` parts with seeds ``seed, seed+1, ...``; warehouse: the same for standard
+    parts from the bd_warehouse library (:mod:`.warehouse`); step: every ``*.step``/``*.stp``
     under ``input_dir``; abc: every ``*_trimesh_*.obj`` under ``input_dir`` paired with the
     ``*_features_*.yml`` of the same name (anywhere under ``input_dir``). ``count`` limits
     file sources too.
@@ -70,12 +71,13 @@ def plan(source: str, input_dir=None, count: Optional[int] = None, seed: int = 0
         raise ValueError(f"unknown source {source!r}; expected one of {SOURCES}")
     if count is not None and count < 0:
         raise ValueError(f"count must be >= 0, got {count}")
-    if source == "synthetic":
+    if source in ("synthetic", "warehouse"):
         if count is None:
-            raise ValueError("a synthetic build needs a count")
+            raise ValueError(f"a {source} build needs a count")
         if seed < 0:
             raise ValueError(f"seed must be >= 0, got {seed}")
-        return [BuildItem(f"synth_{s:07d}", "synthetic", seed=s) for s in range(seed, seed + count)]
+        prefix = "synth" if source == "synthetic" else "warehouse"
+        return [BuildItem(f"{prefix}_{s:07d}", source, seed=s) for s in range(seed, seed + count)]
     if input_dir is None:
         raise ValueError(f"a {source} build needs an input directory")
     root = Path(input_dir)
@@ -104,8 +106,9 @@ def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: floa
     """Build one shape and write ``out_dir/<name>.npz``; never raises for a bad input.
 
     Returns a record: name, status ("built" or "failed"), and file, num_points, num_curves,
-    kinds, seconds, family, and for B-Rep sources the hard negatives (``rejected_edges`` by
-    reason, ``faces`` by surface type; see :mod:`.brep`) (built) or error (failed).
+    kinds, seconds, family (and part, for warehouse parts), and for B-Rep sources the hard
+    negatives (``rejected_edges`` by reason, ``faces`` by surface type; see :mod:`.brep`) (built)
+    or error (failed).
     """
     from .brep import BRepOptions
 
@@ -117,6 +120,10 @@ def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: floa
             from .synthetic import synthetic_shape
 
             shape = synthetic_shape(item.seed, n_points=n_points, options=opts)
+        elif item.source == "warehouse":
+            from .warehouse import warehouse_shape
+
+            shape = warehouse_shape(item.seed, n_points=n_points, options=opts)
         elif item.source == "step":
             from .readers import from_step
 
@@ -148,6 +155,7 @@ def build_one(item: BuildItem, out_dir, n_points: int = 32768, sharp_angle: floa
         "kinds": dict(sorted(Counter(shape.kinds).items())),
         "seconds": round(time.perf_counter() - start, 4),
         "family": shape.meta.get("family"),
+        **({"part": shape.meta["part"]} if "part" in shape.meta else {}),
         **{k: shape.meta[k] for k in ("rejected_edges", "faces") if k in shape.meta},
     }
 
