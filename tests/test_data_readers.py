@@ -285,3 +285,26 @@ def test_normalize_together_box(seed, extent):
     allp = norm.to_grid(np.concatenate([pts] + curves))
     assert np.isclose(np.abs(allp).max(), extent)
     np.testing.assert_allclose((allp.max(0) + allp.min(0)) / 2, 0, atol=1e-9)
+
+
+@pytest.mark.parametrize("suffix", [".xyz", ".ply"])
+def test_text_readers_run_at_loadtxt_speed(tmp_path, suffix):
+    """The text readers use np.loadtxt's C parser (the old Python loops took 3-6x as long)."""
+    import time
+
+    pts = np.random.default_rng(0).normal(size=(200_000, 3))
+    path = write_points(tmp_path / f"big{suffix}", pts, binary=False)
+    ref = tmp_path / "ref.txt"
+    np.savetxt(ref, pts)
+
+    def best(f):
+        times = []
+        for _ in range(3):
+            t0 = time.process_time()
+            f()
+            times.append(time.process_time() - t0)
+        return min(times)
+
+    ours, theirs = best(lambda: read_points(path)), best(lambda: np.loadtxt(ref))
+    np.testing.assert_array_equal(read_points(path), pts)
+    assert ours < 1.8 * theirs + 0.05, (ours, theirs)

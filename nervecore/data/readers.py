@@ -14,6 +14,7 @@ Errors a user can fix raise ``FileNotFoundError`` or ``ValueError`` naming the f
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -163,8 +164,6 @@ def _read_npz(path: Path) -> np.ndarray:
 def _read_xyz(path: Path) -> np.ndarray:
     """np.loadtxt's C parser on the whole file (commas as separators allowed); the
     line-by-line reader below only runs to name the line of a malformed file."""
-    import io
-
     arr = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an empty file: the checks below say so
@@ -322,7 +321,13 @@ def _read_ply(path: Path, faces: bool = False):
             for _ in range(skip):
                 fh.readline()
             lines = [fh.readline() for _ in range(vertex[1])]
-            data = np.array([ln.split() for ln in lines if ln.strip()], dtype=np.float64)
+            try:  # np.loadtxt's C parser; a malformed block falls through to the shape check
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    data = np.loadtxt(io.StringIO(b"".join(lines).decode("ascii", errors="replace")),
+                                      dtype=np.float64, ndmin=2)
+            except ValueError:
+                data = np.zeros((0, 0))
             if data.shape != (vertex[1], len(names)):
                 raise ValueError(f"{path}: PLY vertex data is truncated or malformed")
             verts = data[:, [names.index(c) for c in "xyz"]]
