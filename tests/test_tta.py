@@ -152,7 +152,7 @@ def test_extract_command_with_tta(tmp_path, cloud, weights, capsys):
     assert main(["extract", str(src), "-o", str(out), "--weights", str(weights), "--tta", "4"]) == 0
     doc = json.loads(out.read_text())
     assert doc["format"] == "nervecore.curves"
-    assert "wrote" in capsys.readouterr().out
+    assert "wrote" in capsys.readouterr().err  # progress goes to stderr, the result line to stdout
     for bad in ("0", "49"):
         assert main(["extract", str(src), "-o", str(tmp_path / "b.json"), "--weights", str(weights),
                      "--tta", bad]) == 2
