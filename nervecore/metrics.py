@@ -107,6 +107,13 @@ def surface_mask(points, resolution: int) -> np.ndarray:
     r = int(resolution)
     mask = np.zeros((r, r, r), dtype=bool)
     mask[tuple(cube_index(pts, r).T)] = True
+    return dilate_faces(mask)
+
+
+def dilate_faces(mask: np.ndarray) -> np.ndarray:
+    """``mask`` (r, r, r) bool or'ed with its 6 face-neighbour shifts (no wrap-around)."""
+    mask = np.asarray(mask, dtype=bool)
+    r = mask.shape[0]
     out = mask.copy()
     for axis in range(3):
         for shift in (1, -1):

@@ -39,7 +39,7 @@ from scipy.spatial import cKDTree
 
 from .grid import NerveGrid, cube_index, lower_neighbour_occupied
 from .input_policy import DEFAULT_VOXEL, voxel_representatives
-from .metrics import surface_mask
+from .metrics import dilate_faces
 from .threads import knn_workers
 from .transform import Normalization, normalization_for
 
@@ -389,11 +389,29 @@ def _prepare(points, config: ModelConfig, transform: Optional[Normalization] = N
     return _inputs_from_neighbours(g, nn, config, transform), nn
 
 
+# Points per block of the kNN queries and of the feature construction: big clouds are processed
+# block by block, so the temporaries stay small (the (N, k) indices and (N, k, F) features are
+# the only per-neighbour arrays ever held whole).
+_BLOCK = 65536
+
+
 def _neighbour_indices(g: np.ndarray, k: int) -> np.ndarray:
-    """(N, k) int64 indices of each point's k nearest points (itself included; repeated when N < k)."""
-    k_eff = min(k, len(g))
-    _, nn = cKDTree(g).query(g, k=k_eff, workers=knn_workers(len(g)))
-    nn = np.asarray(nn, dtype=np.int64).reshape(len(g), k_eff)
+    """(N, k) int64 indices of each point's k nearest points (itself included; repeated when N < k).
+
+    Queried in the tree's own (spatially sorted) order, block by block: the same neighbours as a
+    query in input order, about half the CPU on a shuffled big cloud (cache locality), and no
+    (N, k) distance array. ``workers`` from :func:`nervecore.threads.knn_workers`.
+    """
+    n = len(g)
+    k_eff = min(k, n)
+    tree = cKDTree(g)
+    workers = knn_workers(n)
+    nn = np.empty((n, k_eff), dtype=np.int64)
+    order = tree.indices  # the points in leaf order
+    for b0 in range(0, n, _BLOCK):
+        rows = order[b0 : b0 + _BLOCK]
+        _, found = tree.query(g[rows], k=k_eff, workers=workers)
+        nn[rows] = np.asarray(found, dtype=np.int64).reshape(len(rows), k_eff)
     if k_eff < k:
         nn = np.concatenate([nn, np.repeat(nn[:, :1], k - k_eff, axis=1)], axis=1)
     return nn
@@ -403,27 +421,33 @@ def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, 
                             mask_o: Optional[np.ndarray] = None) -> NetworkInputs:
     """The network inputs of grid-frame points ``g`` (N, 3) with neighbour indices ``nn`` (N, k);
     ``mask_o`` None = M_o of ``g``. (Neighbour indices survive isometries, so symmetric copies of
-    a cloud reuse them: see :meth:`Model.predict`.)"""
+    a cloud reuse them: see :meth:`Model.predict`.) Built block by block of points, in float32:
+    (neighbour - point) * r, then (neighbour - centre of the point's cube) * r."""
     r = config.resolution
+    n, k = nn.shape
+    both = config.input_features == "both"
     g32 = g.astype(np.float32)
-    neighbours = g32[nn]  # (N, k, 3)
     idx = cube_index(g, r)
-    rel_point = (neighbours - g32[:, None, :]) * np.float32(r)
-    if config.input_features == "both":
-        centres = ((idx + 0.5) * (2.0 / r) - 1.0).astype(np.float32)
-        rel_cube = (neighbours - centres[:, None, :]) * np.float32(r)
-        features = np.concatenate([rel_point, rel_cube], axis=2)
-    else:
-        features = rel_point
     flat = (idx[:, 0] * r + idx[:, 1]) * r + idx[:, 2]
+    centres = ((idx + 0.5) * (2.0 / r) - 1.0).astype(np.float32) if both else None
+    del idx
+    scale = np.float32(r)
+    source = np.concatenate([g32, g32], axis=1) if both else g32  # what each neighbour contributes
+    features = np.empty((n, k, source.shape[1]), dtype=np.float32)
+    for b0 in range(0, n, _BLOCK):
+        b1 = min(n, b0 + _BLOCK)
+        out = features[b0:b1]
+        np.take(source, nn[b0:b1], axis=0, out=out)  # (B, k, F) neighbour coordinates
+        out -= np.concatenate([g32[b0:b1], centres[b0:b1]], axis=1)[:, None, :] if both else g32[b0:b1, None, :]
+        out *= scale
     counts = np.bincount(flat, minlength=r**3).astype(np.float32)
     inv = np.divide(1.0, counts, out=np.zeros_like(counts), where=counts > 0)
     return NetworkInputs(
         resolution=r,
-        features=np.ascontiguousarray(features, dtype=np.float32),
-        cube=flat.astype(np.int64),
+        features=features,
+        cube=flat,
         inverse_count=inv,
-        mask_o=surface_mask(g, r) if mask_o is None else np.asarray(mask_o, dtype=bool),
+        mask_o=dilate_faces((counts > 0).reshape(r, r, r)) if mask_o is None else np.asarray(mask_o, dtype=bool),
         points=g,
         transform=transform,
     )
