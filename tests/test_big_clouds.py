@@ -93,6 +93,7 @@ def test_big_cloud_curves_match_its_subsample_under_the_input_policy():
     path = model_module.Path(__file__).resolve().parents[1] / "benchmarks" / "model_speed.py"
     spec = importlib.util.spec_from_file_location("model_speed_bench", path)
     bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench  # (its dataclass looks itself up there)
     spec.loader.exec_module(bench)
     synthetic_part = bench.synthetic_part
 
