@@ -75,6 +75,7 @@ ENTRY_POINT_GROUP = "nervecore.backends"
 _BUILTIN_BACKENDS: Dict[str, tuple] = {
     "torch": ("nervecore_torch:TorchModel", "torch", "torch"),
     "jax": ("nervecore_jax:JaxModel", "jax", "jax"),
+    "numpy": ("nervecore.numpy_backend:NumpyModel", "", "numpy"),  # prediction only, no framework
 }
 
 # The packaged default weights live here (one file per resolution); none are shipped yet.

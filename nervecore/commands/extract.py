@@ -47,7 +47,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", type=Path, help="point cloud or mesh: .ply .xyz .txt .npy .npz .obj .stl .off")
     p.add_argument("-o", "--output", type=Path,
                    help="output file (default: INPUT's name, extension included, + .curves.FORMAT)")
-    p.add_argument("--backend", default="torch", help="network backend: torch or jax (default: torch)")
+    p.add_argument("--backend", default="numpy",
+                   help="network backend: numpy (the forward pass in plain NumPy: no framework to import, the "
+                        "fastest start; torch's outputs to 1e-5), torch or jax (default: numpy)")
     p.add_argument("--weights", type=Path, help="weight file (default: the packaged model)")
     p.add_argument("--resolution", type=int, help="grid resolution the weights must have (a check)")
     p.add_argument("--format", choices=FORMATS, help="output format (default: from --output's extension, else json)")
