@@ -401,11 +401,14 @@ def _neighbour_indices(g: np.ndarray, k: int) -> np.ndarray:
 
     Queried in the tree's own (spatially sorted) order, block by block: the same neighbours as a
     query in input order, about half the CPU on a shuffled big cloud (cache locality), and no
-    (N, k) distance array. ``workers`` from :func:`nervecore.threads.knn_workers`.
+    (N, k) distance array. The tree is scipy's sliding-midpoint one without compaction (a third
+    less CPU than its default median tree on a million points; the same nearest neighbours, up to
+    which of several equidistant points comes first). ``workers`` from
+    :func:`nervecore.threads.knn_workers`.
     """
     n = len(g)
     k_eff = min(k, n)
-    tree = cKDTree(g)
+    tree = cKDTree(g, balanced_tree=False, compact_nodes=False)
     workers = knn_workers(n)
     nn = np.empty((n, k_eff), dtype=np.int64)
     order = tree.indices  # the points in leaf order

@@ -49,7 +49,8 @@ def test_blocked_inputs_equal_whole_ones(n, features, monkeypatch):
     config = ModelConfig(resolution=16, input_voxel=0.0, input_features=features)
     x, nn = model_module._prepare(pts, config)
     nn_w, feats_w, cube_w, mask_w = _whole(x.points, config)
-    assert np.array_equal(nn, nn_w)
+    # the same neighbours (among exact duplicates, either copy may come first)
+    assert np.array_equal(x.points[nn], x.points[nn_w])
     assert x.features.dtype == np.float32 and np.array_equal(x.features, feats_w)
     assert np.array_equal(x.cube, cube_w) and np.array_equal(x.mask_o, mask_w)
 
