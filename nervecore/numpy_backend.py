@@ -10,7 +10,7 @@ The arithmetic is the documented network, in float32:
 
 - the per-neighbour MLP and the max over the k neighbours, block by block of
   :data:`POINT_BLOCK` points (a block's activations stay in the cache; memory stays bounded);
-- mean pooling into cubes as sums over the points sorted by cube;
+- mean pooling into cubes as a sparse 0/1 (cubes x points) matrix product;
 - each 3x3x3 convolution as three matrix products (one per offset along the first grid axis) of
   the grid unfolded over the 3 x 3 offsets of the other two axes, channels-last;
 - the three decoders on the cubes they are asked for.
@@ -32,7 +32,7 @@ from .threads import network_threads
 __all__ = ["NumpyModel", "POINT_BLOCK"]
 
 #: Points per block of the per-neighbour MLP (x k rows).
-POINT_BLOCK = 1024
+POINT_BLOCK = 256
 
 
 def _blas_threads(n: int):
@@ -90,16 +90,35 @@ class NumpyModel(Model):
         return x
 
     def _point_features(self, e: int, features: np.ndarray) -> np.ndarray:
-        """(N, k, F) -> (N, C): the per-neighbour MLP, max over the neighbours, block by block."""
+        """(N, k, F) -> (N, C): the per-neighbour MLP, max over the neighbours, block by block.
+
+        A block's rows are taken neighbour-major, (k, B), so the max over the neighbours is an
+        element-wise max of k contiguous slabs; every layer writes into reused buffers."""
         n, k, f = features.shape
         c = self.config.width
-        x = features.reshape(n * k, f)
+        slope = np.float32(self.config.negative_slope)
+        ws = [self._w[f"encoder{e}.point{i}.weight"] for i in range(self.config.point_layers)]
+        bs = [self._w[f"encoder{e}.point{i}.bias"] for i in range(self.config.point_layers)]
+        rows = k * min(n, POINT_BLOCK)
+        xb = np.empty((rows, f), dtype=np.float32)
+        bufs = [np.empty((rows, c), dtype=np.float32) for _ in range(3)]
         out = np.empty((n, c), dtype=np.float32)
-        layers = self.config.point_layers
         for p0 in range(0, n, POINT_BLOCK):
             p1 = min(n, p0 + POINT_BLOCK)
-            h = self._mlp(x[p0 * k : p1 * k], f"encoder{e}.point", layers, True)
-            np.max(h.reshape(p1 - p0, k, c), axis=1, out=out[p0:p1])
+            m = k * (p1 - p0)
+            h = xb[:m]
+            h.reshape(k, p1 - p0, f)[...] = features[p0:p1].transpose(1, 0, 2)
+            for i, (w, b) in enumerate(zip(ws, bs)):
+                z, tmp = bufs[i % 2][:m], bufs[2][:m]
+                np.matmul(h, w, out=z)
+                z += b
+                if 0.0 <= slope <= 1.0:  # LeakyReLU = max(z, slope z)
+                    np.multiply(z, slope, out=tmp)
+                    np.maximum(z, tmp, out=z)
+                else:
+                    _leaky_relu_(z, float(slope))
+                h = z
+            np.max(h.reshape(k, p1 - p0, c), axis=0, out=out[p0:p1])
         return out
 
     def _conv3(self, g: np.ndarray, name: str) -> np.ndarray:
@@ -120,16 +139,23 @@ class NumpyModel(Model):
         _leaky_relu_(out, self.config.negative_slope)
         return out.reshape(r, r, r, -1)
 
+    @staticmethod
+    def _pooling(inputs: NetworkInputs):
+        """The (r^3, N) 0/1 sparse matrix summing each cube's points (rows: cubes)."""
+        from scipy.sparse import csr_matrix
+
+        r3 = inputs.resolution**3
+        cube = np.asarray(inputs.cube, dtype=np.int64)
+        indptr = np.zeros(r3 + 1, dtype=np.int64)
+        np.cumsum(np.bincount(cube, minlength=r3), out=indptr[1:])
+        order = np.argsort(cube, kind="stable")
+        return csr_matrix((np.ones(len(cube), dtype=np.float32), order, indptr), shape=(r3, len(cube)))
+
     def _encode(self, e: int, inputs: NetworkInputs) -> np.ndarray:
         """(r^3 + 1, C) cube features; the last row is zero ('outside the grid')."""
         r, c = inputs.resolution, self.config.width
         x = self._point_features(e, np.asarray(inputs.features, dtype=np.float32))
-        cube = np.asarray(inputs.cube, dtype=np.int64)
-        order = np.argsort(cube, kind="stable")
-        sorted_cubes = cube[order]
-        starts = np.flatnonzero(np.r_[True, sorted_cubes[1:] != sorted_cubes[:-1]])
-        pooled = np.zeros((r**3, c), dtype=np.float32)
-        pooled[sorted_cubes[starts]] = np.add.reduceat(x[order], starts, axis=0)
+        pooled = self._pooling(inputs) @ x  # sums per cube
         pooled *= np.asarray(inputs.inverse_count, dtype=np.float32)[:, None]
         g = pooled.reshape(r, r, r, c)
         for i in range(self.config.conv_layers):
