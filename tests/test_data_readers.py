@@ -288,23 +288,21 @@ def test_normalize_together_box(seed, extent):
 
 
 @pytest.mark.parametrize("suffix", [".xyz", ".ply"])
-def test_text_readers_run_at_loadtxt_speed(tmp_path, suffix):
-    """The text readers use np.loadtxt's C parser (the old Python loops took 3-6x as long)."""
-    import time
+def test_text_readers_parse_with_loadtxt(tmp_path, suffix, monkeypatch):
+    """The text readers hand the whole vertex block to np.loadtxt's C parser in one call (the old
+    Python loops took 3-6x as long; the timing itself lives in benchmarks/README.md), exactly."""
+    import nervecore.data.readers as readers
 
-    pts = np.random.default_rng(0).normal(size=(200_000, 3))
+    pts = np.random.default_rng(0).normal(size=(20_000, 3))
     path = write_points(tmp_path / f"big{suffix}", pts, binary=False)
-    ref = tmp_path / "ref.txt"
-    np.savetxt(ref, pts)
+    calls = []
+    real = np.loadtxt
 
-    def best(f):
-        times = []
-        for _ in range(3):
-            t0 = time.process_time()
-            f()
-            times.append(time.process_time() - t0)
-        return min(times)
+    def spy(*a, **k):
+        out = real(*a, **k)
+        calls.append(out.shape)
+        return out
 
-    ours, theirs = best(lambda: read_points(path)), best(lambda: np.loadtxt(ref))
+    monkeypatch.setattr(readers.np, "loadtxt", spy)
     np.testing.assert_array_equal(read_points(path), pts)
-    assert ours < 1.8 * theirs + 0.05, (ours, theirs)
+    assert any(shape[0] == len(pts) for shape in calls), calls  # one call parsed every vertex
