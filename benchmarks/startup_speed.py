@@ -19,7 +19,7 @@ time, all threads) next to the wall ones. Sections:
 - ``threads``: torch step and forward with 1 and 2 intra-op threads (``--spin N`` starts N
   busy processes for the duration: "busy" on an otherwise idle machine).
 - ``big``: ``predict`` (packaged weights) at 4k / 32k / 262k / 1M points: wall, CPU and peak RSS,
-  each size in a fresh process (``--baseline`` runs the other tree's too).
+  each size and backend (``--backends``) in a fresh process (``--baseline``: the other tree's torch).
 """
 
 from __future__ import annotations
@@ -67,8 +67,13 @@ print(json.dumps({"import": t1 - t0, "read": t2 - t1, "load": t3 - t2, "predict"
 """
 
 _BIG = r"""
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
+
+def hwm_mb():  # this process's peak RSS (VmHWM; ru_maxrss would carry the parent's over exec)
+    with open("/proc/self/status") as fh:
+        return next(int(l.split()[1]) for l in fh if l.startswith("VmHWM")) / 1024
+
 import nervecore
 try:
     from nervecore.threads import set_threads
@@ -76,12 +81,12 @@ try:
 except ImportError:
     pass
 pts = np.load(sys.argv[1])
-model = nervecore.load_model("torch")
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+model = nervecore.load_model(sys.argv[2])
+base = hwm_mb()
 c0, t0 = time.process_time(), time.perf_counter()
 model.predict(pts)
 print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0,
-                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "base_mb": base / 1024}))
+                  "peak_mb": hwm_mb(), "base_mb": base}))
 """
 
 
@@ -307,17 +312,20 @@ def section_big(args) -> None:
         files[n] = tmp / f"part_{n}.npy"
         np.save(files[n], synthetic_part(n, seed=1).points)
     rows = {}
+    runs = [(name, tree, backend) for name, tree in _variants(args)
+            for backend in (["torch"] if name == "baseline" else args.backends)]
     for _ in range(args.big_repeats):
         for n in sizes:
-            for name, tree in _variants(args):
-                _, stdout = _run([sys.executable, "-c", _BIG, str(files[n])], tree)
-                rows.setdefault((name, n), []).append(json.loads(stdout.strip().splitlines()[-1]))
-    print(f"\n## predict on big clouds (packaged weights, torch, synthetic part), one fresh process each, "
-          f"median of {args.big_repeats}; {_load()}")
-    print("| tree | points | wall s | CPU s | peak RSS MB | RSS before predict MB |")
-    print("|---|---|---|---|---|---|")
-    for (name, n), r in rows.items():
-        print(f"| {name} | {n} | {_median(r, 'wall'):.2f} | {_median(r, 'cpu'):.2f} | {_median(r, 'peak_mb'):.0f} | {_median(r, 'base_mb'):.0f} |")
+            for name, tree, backend in runs:
+                _, stdout = _run([sys.executable, "-c", _BIG, str(files[n]), backend], tree)
+                rows.setdefault((name, backend, n), []).append(json.loads(stdout.strip().splitlines()[-1]))
+    print(f"\n## predict on big clouds (packaged weights: every point is seen; synthetic part), one fresh process "
+          f"each, median of {args.big_repeats}; {_load()}")
+    print("| tree | backend | points | wall s | CPU s | peak RSS MB | RSS before predict MB |")
+    print("|---|---|---|---|---|---|---|")
+    for (name, backend, n), r in rows.items():
+        print(f"| {name} | {backend} | {n} | {_median(r, 'wall'):.2f} | {_median(r, 'cpu'):.2f} | "
+              f"{_median(r, 'peak_mb'):.0f} | {_median(r, 'base_mb'):.0f} |")
 
 
 def main() -> None:
@@ -330,6 +338,7 @@ def main() -> None:
     ap.add_argument("--big-repeats", type=int, default=1)
     ap.add_argument("--sizes", type=int, nargs="+", default=[4096, 32768, 262144, 1048576])
     ap.add_argument("--spin", type=int, default=0, help="threads section: start N busy processes meanwhile")
+    ap.add_argument("--backends", nargs="+", default=["torch", "numpy"], help="big section: backends of this tree")
     args = ap.parse_args()
     print(f"# nervecore speed: {os.cpu_count()} CPUs; {_load()}")
     for name in args.sections:
