@@ -306,9 +306,13 @@ def scores_to_json(scores: List[ShapeScore]) -> list:
 
 
 def load_shapes(data_dir: Path):
-    """Every .npz sample in ``data_dir`` (the dev set's layout or the project's own)."""
+    """Every .npz sample in ``data_dir`` (the dev set's layout or the project's own), or every
+    shape of a packed shard file (``nervecore dataset pack``)."""
     from .data import load_sample
+    from .data.shard import Shard, is_shard
 
+    if is_shard(data_dir):
+        return Shard(data_dir).shapes()
     files = sorted(Path(data_dir).glob("*.npz"))
     if not files:
         raise FileNotFoundError(f"{data_dir}: no .npz shapes")

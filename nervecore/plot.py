@@ -311,7 +311,7 @@ def plot_training(log_path, path) -> Path:
             row = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut by a kill: the next epoch rewrites the picture
-        if isinstance(row, dict) and "epoch" in row:
+        if isinstance(row, dict) and "epoch" in row and not row.get("partial"):  # (a stretch's stop)
             rows.append(row)
     epochs = [r["epoch"] for r in rows]
     losses = sorted({k for r in rows for k, v in r.items() if k.startswith("loss") and isinstance(v, (int, float))})

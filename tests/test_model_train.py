@@ -168,3 +168,59 @@ def test_augment_lists(data, tmp_path, capsys):
     assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "1", "--val", "none",
                  "--augment", "symmetry"] + ARGS) == 0
     assert json.loads((run / "config.json").read_text())["augment"] == "symmetry"
+
+
+def test_max_minutes_stretches_resume_the_same_run(data, tmp_path, capsys):
+    """A run trained in stretches that each stop after their first step (--max-minutes spent at
+    once) ends with the weights, weight average and epoch losses of the run done in one go; each
+    stop leaves a checkpoint, model.npz and a partial log row, exits 0 and says how to resume."""
+    d, _ = data  # 3 shapes, 2 epochs: 6 steps
+    opts = ["--val", "none", "--checkpoint-every", "2", "--ema", "0.9", "--augment", "symmetry,scan"] + ARGS
+    straight, run = tmp_path / "straight", tmp_path / "run"
+    assert main(["train", "--data", str(d), "--out", str(straight), "--epochs", "2"] + opts) == 0
+    capsys.readouterr()
+    calls = 0
+    while calls < 10:
+        resume = ["--resume"] if calls else []
+        assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "2", "--max-minutes", "1e-9"]
+                    + resume + opts) == 0
+        calls += 1
+        io = capsys.readouterr()
+        assert io.out.strip() == str(run / "model.npz")
+        if read_weights(run / "checkpoint.npz")[3]["steps_trained"] == 6:
+            break
+        assert "--resume" in io.err and "stopped" in io.err and len(io.err.strip().splitlines()) == 1
+        assert {"checkpoint.npz", "model.npz", "ema.npz", "log.jsonl"} <= {p.name for p in run.iterdir()}
+    assert calls == 6  # one step per stretch
+    for name in ("model.npz", "ema.npz"):
+        a, b = read_weights(run / name)[1], read_weights(straight / name)[1]
+        assert all(np.allclose(a[n], b[n], atol=1e-6) for n in a), name
+    rows, whole = _log(run), _log(straight)
+    partial = [r for r in rows if r.get("partial")]
+    assert [(r["epoch"], r["epoch_step"], r["mean_steps"]) for r in partial] == [(1, 1, 1), (1, 2, 2), (2, 1, 1), (2, 2, 2)]
+    assert all("val" not in r for r in partial)
+    done = [r for r in rows if not r.get("partial")]
+    assert [r["epoch"] for r in done] == [1, 2] and all(r["mean_steps"] == 3 for r in done)
+    for mine, theirs in zip(done, whole):  # the epoch's mean losses over all its stretches
+        assert all(np.isclose(mine[k], theirs[k], rtol=1e-5) for k in ("loss", "occupancy", "orientation", "point"))
+    assert main(["train", "--data", str(d), "--out", str(run), "--epochs", "2", "--resume", "--max-minutes", "0"]
+                + ARGS) == 2
+
+
+def test_device_option(data, tmp_path, capsys):
+    import torch
+
+    d, _ = data
+    base = ["train", "--data", str(d), "--epochs", "1", "--val", "none"] + ARGS
+    assert main(base + ["--out", str(tmp_path / "cpu"), "--device", "cpu"]) == 0
+    assert read_weights(tmp_path / "cpu" / "checkpoint.npz")[3]["steps_trained"] == 3
+    capsys.readouterr()
+    assert main(base + ["--out", str(tmp_path / "x"), "--device", "tpu"]) == 2
+    assert "cpu, cuda or cuda:N" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "x"), "--device", "cuda", "--backend", "jax"]) == 2
+    assert "torch backend" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main(base + ["--out", str(tmp_path / "x"), "--device", "cuda"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "CUDA is not available" in err
+        assert not (tmp_path / "x").exists()  # refused before any work

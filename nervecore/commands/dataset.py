@@ -3,13 +3,17 @@ STEP files) and inspect it.
 
 ``build`` writes one compressed .npz per shape plus ``manifest.json`` into ``--out``; it is
 resumable (shapes already written are skipped) and never stops on a bad input (those are
-listed in the manifest and at the end). ``info`` summarises a built dataset.
+listed in the manifest and at the end). ``info`` summarises a built dataset (or a shard).
+``pack`` writes many shapes into one compressed shard file (points as float16, a few thousand
+points each: see :mod:`nervecore.data.shard`) for a machine that can take little data along;
+``train``, ``eval`` and ``info`` read a shard wherever they read a folder.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -19,7 +23,8 @@ _EPILOG = """examples:
   nervecore dataset build --source warehouse --count 600 --seed 1000 --out data/warehouse
   nervecore dataset build --source abc ~/abc/chunk0000 --out data/abc
   nervecore dataset build --source step parts/ --out data/step --points 16384
-  nervecore dataset info data/synth"""
+  nervecore dataset info data/synth
+  nervecore dataset pack data/synth --out synth-8192.npz --points 8192 --count 500 --max-mb 50"""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,8 +51,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(run=run_build)
     i = actions.add_parser("info", help="summarise a built data set")
-    i.add_argument("dir", help="a directory written by 'nervecore dataset build'")
+    i.add_argument("dir", help="a directory written by 'nervecore dataset build', or a shard from 'dataset pack'")
     i.set_defaults(run=run_info)
+    k = actions.add_parser("pack", help="pack shapes into one compressed shard file (points float16)",
+                           formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
+    k.add_argument("src", help="a data set: a folder of .npz shapes (or a shard)")
+    k.add_argument("--out", required=True, help="the shard file to write (.npz)")
+    k.add_argument("--points", type=int, default=8192,
+                   help="points kept per shape, drawn without replacement (default 8192; a shape with fewer keeps all)")
+    k.add_argument("--count", type=int, default=None,
+                   help="shapes to pack, drawn without replacement from SRC (default: all)")
+    k.add_argument("--max-mb", dest="max_mb", type=float, default=50.0,
+                   help="refuse to write a shard larger than this many MB (10^6 bytes; default 50)")
+    k.add_argument("--seed", type=int, default=0, help="seed of the shape and point draws (default 0)")
+    k.add_argument("--force", action="store_true", help="replace an existing --out file")
+    k.add_argument("--quiet", action="store_true", help="no progress")
+    k.set_defaults(run=run_pack)
     p.set_defaults(run=lambda args: _usage(p))
 
 
@@ -88,6 +107,8 @@ def run_build(args: argparse.Namespace) -> int:
 
 def run_info(args: argparse.Namespace) -> int:
     root = Path(args.dir)
+    if root.is_file():
+        return _info_shard(root)
     manifest = root / "manifest.json"
     if not manifest.is_file():
         raise FileNotFoundError(f"{manifest}: no such file (not a built data set?)")
@@ -106,4 +127,75 @@ def run_info(args: argparse.Namespace) -> int:
     total = sum(kinds.values())
     if total:
         print("kinds: " + ", ".join(f"{k} {100 * v / total:.1f}%" for k, v in kinds.most_common()))
+    return 0
+
+
+def _info_shard(path: Path) -> int:
+    import numpy as np
+
+    from nervecore.data.shard import Shard, is_shard
+
+    if not is_shard(path):
+        raise ValueError(f"{path}: not a shard from 'nervecore dataset pack' (give a data set folder or a shard)")
+    shard = Shard(path)
+    h = shard.header
+    n_points, n_curves = shard.point_counts, shard.curve_counts
+    print(f"{path}: shard of {len(shard)} shapes (of {h.get('of')}), {path.stat().st_size / 1e6:.1f} MB; "
+          f"points per shape: max {int(n_points.max())}, min {int(n_points.min())} (--points {h.get('points')}, "
+          f"float16), seed {h.get('seed')}")
+    print(f"curves per shape: mean {n_curves.mean():.1f}, min {int(n_curves.min())}, max {int(n_curves.max())}")
+    kinds = Counter(shard.kinds)
+    total = sum(kinds.values())
+    if total:
+        print("kinds: " + ", ".join(f"{k} {100 * v / total:.1f}%" for k, v in kinds.most_common()))
+    families = Counter(str(m.get("family")) for m in shard.meta)
+    print("families: " + ", ".join(f"{k} {v}" for k, v in families.most_common()))
+    return 0
+
+
+def run_pack(args: argparse.Namespace) -> int:
+    """``dataset pack``: one shard file, written whole or not at all, within ``--max-mb``."""
+    from nervecore.cli import UsageError, say
+    from nervecore.data import Dataset
+    from nervecore.data.shard import ShardTooBig, pack, write_shard
+
+    if args.points < 64:
+        raise UsageError(f"--points must be at least 64, got {args.points}")
+    if args.count is not None and args.count < 1:
+        raise UsageError(f"--count must be at least 1, got {args.count}")
+    if not args.max_mb > 0:
+        raise UsageError(f"--max-mb must be positive, got {args.max_mb}")
+    src, out = Path(args.src), Path(args.out)
+    if not src.exists():
+        raise FileNotFoundError(f"{src}: no such data set folder or shard")
+    if out.exists() and not args.force:
+        raise UsageError(f"{out} exists; pass --force to replace it")
+    if out.exists() and out.is_dir():
+        raise UsageError(f"--out {out} is a directory; give the shard's file name")
+    parent = next((p for p in out.absolute().parents if p.exists()), None)
+    if parent is None or not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: cannot write into {parent or out.parent}")
+    if src.is_dir() and out.resolve().parent == src.resolve():
+        raise UsageError(f"--out {out} lies inside the data set it packs; write the shard elsewhere")
+    ds = Dataset(src, resolution=None)
+    if len(ds) == 0:
+        raise UsageError(f"{src}: no shapes (*.npz) to pack")
+    step = max(1, min(len(ds), args.count or len(ds)) // 20)
+
+    def progress(done, total):
+        if done % step == 0 or done == total:
+            say(args, f"packed {done}/{total} shapes")
+
+    arrays = pack(ds, n_points=args.points, count=args.count, seed=args.seed, progress=progress)
+    count = len(arrays["names"])
+    try:
+        size = write_shard(out, arrays, max_mb=args.max_mb, force=args.force)
+    except ShardTooBig as exc:
+        fit = int(count * args.max_mb * 1e6 / exc.size * 0.98)
+        raise UsageError(f"{out}: not written: {count} shapes of {args.points} points would take "
+                         f"{exc.size / 1e6:.1f} MB, over --max-mb {args.max_mb:g}; about {fit} shapes fit "
+                         f"(--count {fit}), or pass fewer --points") from None
+    except FileExistsError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"{out}: {count} shapes of up to {args.points} points, {size / 1e6:.1f} MB")
     return 0

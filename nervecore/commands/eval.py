@@ -35,7 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("data", type=Path, help="folder of .npz shapes (dev-set layout or `nervecore dataset build` output)")
+    p.add_argument("data", type=Path, help="folder of .npz shapes (dev-set layout or `nervecore dataset build` output), "
+                   "or a shard from `nervecore dataset pack`")
     p.add_argument("--backend", default="torch", help="network backend: torch or jax (default: torch)")
     p.add_argument("--weights", type=Path, help="weight file (default: the packaged model)")
     p.add_argument("--gt", action="store_true", help="use ground-truth grids instead of the network")
@@ -87,7 +88,10 @@ def run(args: argparse.Namespace) -> int:
     if args.gt and args.tta != 1:
         raise UsageError("--tta averages the network; it has no effect with --gt")
     if not args.data.is_dir():
-        raise FileNotFoundError(f"{args.data}: no such folder")
+        from nervecore.data.shard import is_shard
+
+        if not is_shard(args.data):
+            raise FileNotFoundError(f"{args.data}: no such folder (or packed shard file)")
     plots = _plot_dir(args) if args.plot else None
     shapes = load_shapes(args.data)
     options = {"match_cd": match_cd}

@@ -8,6 +8,15 @@ available: R_o, P_o, C_e, D_p and CD/HD of the raw PWL graph of the predicted gr
 set's protocol; with ``--val-pipeline``, those of the whole pipeline as ``nervecore eval``) and
 ``curves.png`` (those losses and validation figures per epoch; needs matplotlib).
 ``--resume`` continues a run from its checkpoint up to ``--epochs``.
+
+Training in stretches: ``--max-minutes T`` stops cleanly after the first training step that ends
+more than T minutes after the command started (set-up and validation included). The stop writes
+``checkpoint.npz`` (with the step reached inside the epoch, so ``--resume`` continues the same
+shuffled epoch exactly), ``model.npz``, ``ema.npz`` with ``--ema``, and a ``log.jsonl`` row marked
+``"partial": true`` (the epoch's mean losses so far, counting earlier stretches of the epoch;
+``mean_steps`` steps; no validation), prints how to resume and exits 0. A step that ends an
+epoch finishes it first (checkpoint, validation, row). ``--device cuda`` trains the torch
+backend on a GPU; the files are the same as on the CPU.
 """
 
 from __future__ import annotations
@@ -27,7 +36,9 @@ from ..threads import add_threads_option, set_threads
 _EPILOG = """examples:
   nervecore train --data data/synth --backend torch --resolution 32 --width 32 --epochs 20 --out runs/r32
   nervecore train --data data/synth --epochs 40 --out runs/r32 --resume      # continue to epoch 40
-  nervecore train --data data/synth --width 128 --val none --out runs/paper   # the paper's width"""
+  nervecore train --data data/synth --width 128 --val none --out runs/paper   # the paper's width
+  nervecore train --data shard.npz --out runs/ft --init nervecore/weights/default-r32.npz --max-minutes 9 \
+      --checkpoint-every 500 --device cuda --val none                          # one stretch on a GPU"""
 
 # Architecture flags: None means "the default" (or, with --resume, "as in the checkpoint").
 _ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate", "input_voxel")
@@ -38,7 +49,8 @@ _INIT_FREE = ("learning_rate", "input_voxel")
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a NerVE network", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=_EPILOG)
-    p.add_argument("--data", required=True, help="training data: a directory from 'nervecore dataset build' (or .npz samples)")
+    p.add_argument("--data", required=True, help="training data: a directory from 'nervecore dataset build' (or .npz "
+                   "samples), or a shard file from 'nervecore dataset pack'")
     p.add_argument("--out", required=True, help="run directory (created)")
     p.add_argument("--backend", default="torch", help="network backend (default torch)")
     p.add_argument("--epochs", type=int, default=10, help="train until this many epochs are done (default 10)")
@@ -79,6 +91,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "with every checkpoint (default: none, or the resumed run's choice)")
     p.add_argument("--cache", action="store_true", help="keep prepared inputs in memory (kNN/encoding once per shape)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--max-minutes", dest="max_minutes", type=float, default=None, metavar="T",
+                   help="stop after the first step that ends past T minutes since the command started, with a "
+                        "checkpoint to --resume from (mid-epoch, exactly) and a partial log row; exit 0")
+    p.add_argument("--device", default="cpu", metavar="DEV",
+                   help="torch backend: where the network trains, cpu (default), cuda or cuda:N")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_option(p)
     p.set_defaults(run=run)
@@ -250,9 +267,14 @@ def run(args: argparse.Namespace) -> int:
     from nervecore.data import Dataset
     from nervecore.model import create_model, load_model
 
+    started = _clock()
     if args.epochs < 1:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
+    if args.max_minutes is not None and not args.max_minutes > 0:
+        raise UsageError(f"--max-minutes must be positive, got {args.max_minutes}")
+    deadline = None if args.max_minutes is None else started + 60.0 * args.max_minutes
     set_threads(args.threads)
+    _check_device(args)
     out = Path(args.out)
     ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
     data = Path(args.data)
@@ -318,6 +340,8 @@ def run(args: argparse.Namespace) -> int:
         # Model.fit calls dataset.set_epoch before every epoch: new, reproducible variations.
         dataset.augment = make_augment(args.augment, model.config.resolution)
     val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
+    if args.device != "cpu":
+        model.to(args.device)
     if not args.quiet:
         print(f"training {model!r} on {len(dataset)} shapes from {data}; "
               f"validation: {f'{len(val_shapes)} shapes from {val_dir}' if val_shapes else 'none'}", file=sys.stderr)
@@ -326,29 +350,40 @@ def run(args: argparse.Namespace) -> int:
     samples = _Cached(dataset, model, cache) if cache is not None else dataset
     while model.epochs_trained < args.epochs:
         epoch = model.epochs_trained + 1
-        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet, initial=model.epoch_step)
+        start_step = model.epoch_step
+        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet, initial=start_step)
         parts: List[Dict[str, float]] = []
 
         def progress(step, total, p, bar=bar, parts=parts):
             parts.append(p)
             bar.update(p)
-            if args.checkpoint_every and step % args.checkpoint_every == 0 and step < (total or step + 1):
-                model.save(ckpt, optimizer=True)
-                if args.ema:
-                    model.save_ema(ema_path)
+            if step < (total or step + 1):  # inside the epoch
+                if deadline is not None and _clock() >= deadline:
+                    raise _Stop
+                if args.checkpoint_every and step % args.checkpoint_every == 0:
+                    model.save(ckpt, optimizer=True)
+                    if args.ema:
+                        model.save_ema(ema_path)
 
         t0 = time.perf_counter()
+        stopped = False
         try:
             model.fit(samples, epochs=1, progress=progress, ema_decay=args.ema or None)
+        except _Stop:
+            stopped = True
         finally:
             bar.close()
-        row = {"epoch": epoch, "seconds": round(time.perf_counter() - t0, 3), "steps": model.steps_trained}
-        for key in parts[0]:
-            row[key] = float(np.mean([p[key] for p in parts]))
+        row = _loss_row(log, epoch, start_step, parts, time.perf_counter() - t0)
+        row["steps"] = model.steps_trained
+        if stopped:
+            row.update(partial=True, epoch_step=model.epoch_step, mean_steps=row.get("mean_steps", len(parts)))
         model.save(ckpt, optimizer=True)
         model.save(final)
         if args.ema:
             model.save_ema(ema_path)
+        if stopped:  # (curves.png plots whole epochs only)
+            _append_log(log, row)
+            return _stopped(args, model, final, f"at epoch {epoch}, step {model.epoch_step}/{len(dataset)}", started)
         if args.keep_epochs:
             model.save(out / f"model-e{epoch:03d}.npz")
             if args.ema:
@@ -365,8 +400,90 @@ def run(args: argparse.Namespace) -> int:
             keys = ("R_o", "P_o", "C_e", "D_p", "CD", "HD", "pwl_cd", "pwl_hd", "param_cd", "param_hd")
             extra = "".join(f" {k} {fmt(v[k])}" for k in keys if k in v) if v else ""
             print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
+        if deadline is not None and model.epochs_trained < args.epochs and _clock() >= deadline:
+            return _stopped(args, model, final, f"after epoch {epoch}", started)
     print(final)
     return 0
+
+
+# The clock of --max-minutes (a module attribute, so a test can replace it).
+_clock = time.monotonic
+
+
+class _Stop(Exception):
+    """Raised by the progress callback when --max-minutes is spent (the step is done)."""
+
+
+def _stopped(args, model, final: Path, where: str, started: float) -> int:
+    """The end of a stretch: where it stopped and how to go on (stderr), the weights (stdout)."""
+    minutes = (_clock() - started) / 60.0
+    print(f"nervecore train: stopped {where} after {minutes:.1f} min (--max-minutes {args.max_minutes:g}); "
+          f"resume with: nervecore train --data {args.data} --out {args.out} --epochs {args.epochs} --resume",
+          file=sys.stderr)
+    print(final)
+    return 0
+
+
+def _loss_row(log: Path, epoch: int, start_step: int, parts: List[Dict[str, float]], seconds: float) -> dict:
+    """The epoch's log row: mean losses over its steps so far, this stretch's (``parts``) and
+    those of an earlier stretch of the same epoch that ended where this one began (its partial
+    row), weighted by their step counts; ``mean_steps`` says how many steps when it is not the
+    whole epoch in one go."""
+    row: Dict[str, object] = {"epoch": epoch}
+    n = len(parts)
+    means = {key: float(np.mean([p[key] for p in parts])) for key in parts[0]}
+    before = _partial_row(log, epoch) if start_step else None
+    if before is not None and 0 < int(before.get("epoch_step", 0)) <= start_step:
+        m = int(before.get("mean_steps", before["epoch_step"]))
+        means = {k: (m * float(before[k]) + n * v) / (m + n) if isinstance(before.get(k), (int, float)) else v
+                 for k, v in means.items()}
+        seconds += float(before.get("seconds", 0.0))
+        n += m
+    row["seconds"] = round(seconds, 3)
+    row.update(means)
+    if start_step or before is not None:
+        row["mean_steps"] = n
+    return row
+
+
+def _partial_row(log: Path, epoch: int) -> Optional[dict]:
+    """The last row of ``log`` when it is a partial row of ``epoch`` (else None)."""
+    if not log.is_file():
+        return None
+    last = None
+    for line in log.read_text(encoding="utf-8").splitlines():
+        try:
+            last = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+    if isinstance(last, dict) and last.get("partial") and last.get("epoch") == epoch:
+        return last
+    return None
+
+
+def _check_device(args) -> None:
+    """--device, checked before any work: cpu for every backend; cuda[:N] for torch, on a machine
+    where torch sees that GPU."""
+    from nervecore.cli import UsageError
+
+    dev = str(args.device).strip().lower()
+    args.device = dev
+    if dev == "cpu":
+        return
+    if dev != "cuda" and not (dev.startswith("cuda:") and dev[5:].isdigit()):
+        raise UsageError(f"--device must be cpu, cuda or cuda:N, got {args.device!r}")
+    if args.backend != "torch":
+        raise UsageError(f"--device {dev} is for the torch backend (--backend {args.backend} trains on the CPU)")
+    try:
+        import torch
+    except ImportError:
+        return  # creating the model reports the missing framework
+    if not torch.cuda.is_available():
+        why = "torch was built without CUDA" if torch.version.cuda is None else "no usable GPU"
+        raise UsageError(f"--device {dev}: CUDA is not available on this machine ({why}; torch {torch.__version__})")
+    index = int(dev[5:]) if ":" in dev else 0
+    if index >= torch.cuda.device_count():
+        raise UsageError(f"--device {dev}: this machine has {torch.cuda.device_count()} CUDA device(s)")
 
 
 def _init_model(args, arch: dict):

@@ -291,12 +291,14 @@ class Sample:
 
 
 class Dataset:
-    """The samples of a build (``root/manifest.json``, else every ``*.npz`` in ``root``) or a
-    list of sample files, each loaded with :func:`~nervecore.data.readers.load_sample`,
-    augmented, and encoded at ``resolution`` (``None``: no grid). ``normalize=extent`` first
-    re-normalises every shape (points and curves together) for files whose curves are not
-    inside the grid [-1, 1]^3 (the dev set's curves reach 1.00004); by default shapes are used
-    as stored and a curve outside the grid is an error naming the file.
+    """The samples of a build (``root/manifest.json``, else every ``*.npz`` in ``root``), a
+    packed shard (one .npz of many shapes, :mod:`.shard`: ``nervecore dataset pack``) or a
+    list of sample files, each loaded with :func:`~nervecore.data.readers.load_sample` (a
+    shard's shapes from memory, points float32), augmented, and encoded at ``resolution``
+    (``None``: no grid). ``normalize=extent`` first re-normalises every shape (points and
+    curves together) for files whose curves are not inside the grid [-1, 1]^3 (the dev set's
+    curves reach 1.00004); by default shapes are used as stored and a curve outside the grid is
+    an error naming the file.
 
     Augmentation is seeded per item from ``(seed, epoch, index)``; call :meth:`set_epoch`
     to draw new variations while keeping every run reproducible.
@@ -304,12 +306,18 @@ class Dataset:
 
     def __init__(self, root, resolution: Optional[int] = 32, augment: Optional[Callable] = None, seed: int = 0,
                  normalize: Optional[float] = None):
+        self.shard = None  # a .shard.Shard when root is a packed shard (then paths is empty)
         if isinstance(root, (str, Path)):
             root = Path(root)
             if root.is_dir():
                 self.paths = _dataset_files(root)
             elif root.is_file():
-                self.paths = [root]
+                from .shard import Shard, is_shard
+
+                if is_shard(root):
+                    self.shard, self.paths = Shard(root), []
+                else:
+                    self.paths = [root]
             else:
                 raise FileNotFoundError(f"{root}: no such dataset directory or file")
         else:
@@ -328,13 +336,17 @@ class Dataset:
         self.epoch = int(epoch)
 
     def __len__(self) -> int:
-        return len(self.paths)
+        return len(self.shard) if self.shard is not None else len(self.paths)
+
+    def where(self, index: int) -> str:
+        """How errors name item ``index``: its file, or ``SHARD.npz[name]``."""
+        return self.shard.where(index) if self.shard is not None else str(self.paths[index])
 
     def shape(self, index: int) -> Shape:
         """The stored shape, augmented (no grid)."""
         from .readers import load_sample
 
-        shape = load_sample(self.paths[index])
+        shape = self.shard.shape(index) if self.shard is not None else load_sample(self.paths[index])
         if self.normalize is not None:
             shape = self.normalize(shape)
         if self.augment is not None:
@@ -354,7 +366,7 @@ class Dataset:
             try:
                 grid = encode(shape.curves, self.resolution)
             except ValueError as exc:
-                raise ValueError(f"{self.paths[index]}: {exc}") from exc
+                raise ValueError(f"{self.where(index)}: {exc}") from exc
         return Sample.from_shape(shape, grid)
 
     def __iter__(self) -> Iterator[Sample]:

@@ -509,6 +509,9 @@ def load_sample(path) -> Shape:
     except Exception as exc:
         raise ValueError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
     with data:
+        if "shard" in files and "point_offsets" in files:
+            raise ValueError(f"{path}: a packed shard of many shapes, not one sample; read it with "
+                             "nervecore.data.Dataset (or give it to train/eval as the data)")
         if "points" not in files:
             raise ValueError(f"{path}: no 'points' array (keys: {', '.join(sorted(files)) or 'none'})")
         try:
