@@ -51,6 +51,7 @@ __all__ = [
     "fit_arc",
     "fit_circle",
     "fit_bspline",
+    "spline_stays_near",
     "corner_indices",
     "fit_path",
 ]
@@ -139,7 +140,7 @@ def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve
     k = int(degree)
     if closed and len(pts) >= k + 3 and np.array_equal(pts[0], pts[-1]):
         c = _fit_periodic(pts, k)
-        if c is not None:
+        if c is not None and spline_stays_near(c, pts):
             return c
     u = _chord_params(pts)
     if len(pts) < k + 1 or u[-1] <= 0 or np.any(np.diff(u) <= 0):
@@ -163,13 +164,41 @@ def fit_bspline(pts: np.ndarray, closed: bool = False, degree: int = 2) -> Curve
             c = np.array(spl.c, dtype=np.float64)
             if np.all(np.isfinite(c)):
                 c[0], c[-1] = pts[0], pts[-1]
-                return Curve.bspline(k, t, c, closed=bool(np.array_equal(pts[0], pts[-1])))
+                curve = Curve.bspline(k, t, c, closed=bool(np.array_equal(pts[0], pts[-1])))
+                if spline_stays_near(curve, pts):
+                    return curve
         except (ValueError, np.linalg.LinAlgError):
             pass
         if n_int == 0:
             break
         n_int //= 2
     return Curve.line(pts[0], pts[-1])
+
+
+def spline_stays_near(curve: Curve, pts: np.ndarray, factor: float = 2.0) -> bool:
+    """Does a fitted spline stay within ``factor`` median vertex spacings of its polyline?
+
+    A least-squares spline can satisfy Schoenberg-Whitney and still swing far off across a
+    bridged gap or a cluster of near-duplicate vertices (an ill-conditioned span: seen at 60x
+    the part's size on a network graph). The spline is sampled four times per vertex and each
+    sample's distance to the polyline's segments (n - 1 of them) is checked; a spline that
+    fails is refitted with fewer knots by the caller.
+    """
+    pts = np.asarray(pts, dtype=np.float64)
+    seg = np.diff(pts, axis=0)
+    length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+    keep = length > 0
+    if not keep.any():
+        return True
+    a, seg, length = pts[:-1][keep], seg[keep], length[keep]
+    bound = factor * float(np.median(length))
+    smp = curve.sample(max(16, 4 * len(pts)))
+    if not np.all(np.isfinite(smp)):
+        return False
+    rel = smp[:, None, :] - a[None, :, :]  # (S, n, 3)
+    t = np.clip(np.einsum("snj,nj->sn", rel, seg) / (length**2)[None, :], 0.0, 1.0)
+    d2 = np.einsum("snj,snj->sn", rel - t[..., None] * seg[None], rel - t[..., None] * seg[None])
+    return bool(np.sqrt(d2.min(axis=1)).max() <= bound)
 
 
 def _fit_periodic(pts: np.ndarray, k: int) -> Optional[Curve]:
