@@ -59,7 +59,11 @@ DEFAULTS: Dict[str, float] = {
     "delta_r": 4.0,  # reconnection radius (paper: 4l, supplement Tab. 5)
     "consistency": float(np.sqrt(2.0)),  # t1.t2 + t2.t3 threshold (paper, fixed)
     "n_p": 5,  # protruding paths with fewer vertices are removed (paper: 5)
-    "delta_p": 2.0,  # multi-path distance (paper: 2l)
+    # Multi-path distance (paper: 2l). 1l, chosen on the held-out synthetic split with the
+    # retrained network (parametric CD 0.0130 -> 0.0119, median 0.0039 -> 0.0028 over 330
+    # parts): 2l merged the two sides of thin parallel features (slots, thin walls, two arcs
+    # of a ring) into one; on GT grids the post-processing benchmark is the same or better.
+    "delta_p": 1.0,
     "brep": True,  # remove long protruding paths too (the paper's experiments)
     # brep: protruding paths still ending free after the repairs are removed when they have
     # fewer vertices than this (twice n_p: spurs and stray branches). A longer one is taken
