@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import tempfile
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
+
+from .quiet import QuietStdout
 
 __all__ = ["CAD_FORMATS", "UNITS", "cad_format", "curves_to_compound", "write_cad"]
 
@@ -194,27 +195,6 @@ def curves_to_compound(curves: Sequence):
     return compound
 
 
-class _QuietStdout:
-    """Silence OpenCascade's C-level statistics on stdout (stdout is for results)."""
-
-    def __enter__(self):
-        try:
-            sys.stdout.flush()
-            self._fd = os.dup(1)
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, 1)
-            os.close(devnull)
-        except (OSError, ValueError):
-            self._fd = None
-        return self
-
-    def __exit__(self, *exc):
-        if self._fd is not None:
-            os.dup2(self._fd, 1)
-            os.close(self._fd)
-        return False
-
-
 def _write_step(shape, tmp: str, units: str) -> None:
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
@@ -275,7 +255,7 @@ def write_cad(path, curves: Sequence, fmt: Optional[str] = None, units: str = "n
         shape = curves_to_compound(curves)
         with tempfile.TemporaryDirectory(prefix="nervecore-cad-") as d:
             tmp = os.path.join(d, "out." + fmt)
-            with _QuietStdout():
+            with QuietStdout():
                 {"step": _write_step, "iges": _write_iges, "brep": _write_brep}[fmt](shape, tmp, units)
             data = Path(tmp).read_bytes()
     except ValueError as exc:

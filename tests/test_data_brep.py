@@ -147,10 +147,10 @@ def _write_step(solid, path):
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.STEPControl import STEPControl_AsIs, STEPControl_Writer
 
-    from nervecore.data.readers import _quiet_stdout
+    from nervecore.quiet import QuietStdout
 
     writer = STEPControl_Writer()
-    with _quiet_stdout():
+    with QuietStdout():
         writer.Transfer(solid, STEPControl_AsIs)
         assert writer.Write(str(path)) == IFSelect_RetDone
     return path

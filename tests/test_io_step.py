@@ -24,7 +24,8 @@ from OCP.TopAbs import TopAbs_COMPOUND, TopAbs_EDGE, TopAbs_VERTEX  # noqa: E402
 from OCP.TopExp import TopExp, TopExp_Explorer  # noqa: E402
 from OCP.TopoDS import TopoDS  # noqa: E402
 
-from nervecore.cad_export import _QuietStdout, curves_to_compound  # noqa: E402
+from nervecore.cad_export import curves_to_compound  # noqa: E402
+from nervecore.quiet import QuietStdout  # noqa: E402
 
 _TYPES = {GeomAbs_Line: "line", GeomAbs_Circle: "circle", GeomAbs_BSplineCurve: "bspline"}
 
@@ -56,7 +57,7 @@ def _read(path):
     from OCP.TopoDS import TopoDS_Shape
 
     ext = path.suffix.lower()
-    with _QuietStdout():
+    with QuietStdout():
         if ext == ".brep":
             shape = TopoDS_Shape()
             assert BRepTools.Read_s(shape, str(path), BRep_Builder())

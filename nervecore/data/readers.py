@@ -18,7 +18,6 @@ import io
 import json
 import os
 import re
-import sys
 import warnings
 from pathlib import Path
 from typing import Optional, Tuple
@@ -26,6 +25,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from ..io import atomic_write
+from ..quiet import QuietStdout
 from ..transform import Normalization
 from .brep import BRepOptions, require_ocp, sample_surface, shape_from_brep
 from .shape import Shape, kind_code, kind_from_code, normalize_together
@@ -563,7 +563,7 @@ def from_step(path, n_points: int = 32768, seed: int = 0, options: Optional[BRep
     if opts.n_points != n_points:
         opts = BRepOptions(**{**opts.__dict__, "n_points": int(n_points)})
     reader = STEPControl_Reader()
-    with _quiet_stdout():
+    with QuietStdout():
         status = reader.ReadFile(str(path))
         if status != IFSelect_RetDone:
             raise ValueError(f"{path}: not a readable STEP file")
@@ -576,27 +576,6 @@ def from_step(path, n_points: int = 32768, seed: int = 0, options: Optional[BRep
                                meta={"source": "step", "file": path.name})
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
-
-
-class _quiet_stdout:
-    """Silence OpenCascade's C-level chatter on stdout (the STEP reader prints statistics)."""
-
-    def __enter__(self):
-        try:
-            sys.stdout.flush()
-            self._fd = os.dup(1)
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, 1)
-            os.close(devnull)
-        except (OSError, ValueError):
-            self._fd = None
-        return self
-
-    def __exit__(self, *exc):
-        if self._fd is not None:
-            os.dup2(self._fd, 1)
-            os.close(self._fd)
-        return False
 
 
 _ABC_KINDS = {"line": "line", "circle": "circle", "ellipse": "ellipse"}

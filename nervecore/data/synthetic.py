@@ -204,7 +204,8 @@ def _arc(p0, pm, p1):
     return BRepBuilderAPI_MakeEdge(arc.Value()).Edge()
 
 
-def _spline(points: Sequence[Sequence[float]]):
+def _spline(points: Sequence[Sequence[float]], periodic: bool = False):
+    """A B-spline edge through ``points``; ``periodic``: a closed one (first point not repeated)."""
     from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
     from OCP.collections import HArray1_gp_Pnt
     from OCP.GeomAPI import GeomAPI_Interpolate
@@ -212,7 +213,7 @@ def _spline(points: Sequence[Sequence[float]]):
     arr = HArray1_gp_Pnt(1, len(points))
     for i, p in enumerate(points):
         arr.SetValue(i + 1, _pnt(*p))
-    interp = GeomAPI_Interpolate(arr, False, 1e-6)
+    interp = GeomAPI_Interpolate(arr, bool(periodic), 1e-6)
     interp.Perform()
     if not interp.IsDone():
         raise _Failed("B-spline interpolation failed")
@@ -931,22 +932,6 @@ def _loft(sections: List[list]):
     return maker.Shape()
 
 
-def _closed_spline(points: Sequence[Sequence[float]]):
-    """A periodic B-spline edge through ``points`` (the first point is not repeated)."""
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge
-    from OCP.collections import HArray1_gp_Pnt
-    from OCP.GeomAPI import GeomAPI_Interpolate
-
-    arr = HArray1_gp_Pnt(1, len(points))
-    for i, p in enumerate(points):
-        arr.SetValue(i + 1, _pnt(*p))
-    interp = GeomAPI_Interpolate(arr, True, 1e-6)
-    interp.Perform()
-    if not interp.IsDone():
-        raise _Failed("closed B-spline interpolation failed")
-    return BRepBuilderAPI_MakeEdge(interp.Curve()).Edge()
-
-
 def _freeform(rng) -> object:
     """A loft through 2-3 closed free-form sections: smooth B-spline side faces (no seam or
     section line is sharp) meeting flat caps in sharp B-spline edges; holes and cuts through
@@ -964,7 +949,7 @@ def _freeform(rng) -> object:
         shift = rng.uniform(-0.15, 0.15, 2) * base
         pts = [(shift[0] + scale[0] * rad[i] * math.cos(a), shift[1] + scale[1] * rad[i] * math.sin(a), zz)
                for i, a in enumerate(ang)]
-        sections.append([_closed_spline(pts)])
+        sections.append([_spline(pts, periodic=True)])
     solid = _loft(sections)
     from OCP.Bnd import Bnd_Box
     from OCP.BRepBndLib import BRepBndLib
