@@ -241,6 +241,19 @@ def _prism(face, vec):
     return BRepPrimAPI_MakePrism(face, gp_Vec(*(float(c) for c in vec))).Shape()
 
 
+def _profile_face(prof: Sequence[Tuple[float, float]]):
+    """The planar face (in the xz-plane, y = 0) of a closed (r, z) profile to revolve about z;
+    repeated consecutive points (and a last point equal to the first) are dropped."""
+    clean = [prof[0]]
+    for p in prof[1:]:
+        if math.hypot(p[0] - clean[-1][0], p[1] - clean[-1][1]) > 1e-6:
+            clean.append(p)
+    if math.hypot(clean[-1][0] - clean[0][0], clean[-1][1] - clean[0][1]) < 1e-6:
+        clean.pop()
+    pts = [(r, 0.0, zz) for r, zz in clean]
+    return _face([_edge(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))])
+
+
 def _revolve(face, angle_deg: float):
     from OCP.BRepPrimAPI import BRepPrimAPI_MakeRevol
     from OCP.gp import gp_Ax1
@@ -657,14 +670,7 @@ def _revolved(rng) -> object:
         else:
             prof.append((r0, z[i + 1]))
     prof.append((bore, z[-1]))
-    clean = [prof[0]]
-    for p in prof[1:]:
-        if math.hypot(p[0] - clean[-1][0], p[1] - clean[-1][1]) > 1e-6:
-            clean.append(p)
-    if math.hypot(clean[-1][0] - clean[0][0], clean[-1][1] - clean[0][1]) < 1e-6:
-        clean.pop()
-    pts = [(r, 0.0, zz) for r, zz in clean]
-    face = _face([_edge(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))])
+    face = _profile_face(prof)
     angle = 360.0 if rng.random() < 0.8 else float(rng.choice([90.0, 180.0, 270.0]))
     solid = _revolve(face, angle)
     wide = int(np.argmax(radii))
@@ -881,14 +887,7 @@ def _turned(rng) -> object:
             prof += [(r0, g0), (r0 - gd, g0), (r0 - gd, g0 + gw), (r0, g0 + gw)]
         prof.append((r0, z[i + 1]))
     prof.append((bore, z[-1]))
-    clean = [prof[0]]
-    for p in prof[1:]:
-        if math.hypot(p[0] - clean[-1][0], p[1] - clean[-1][1]) > 1e-6:
-            clean.append(p)
-    if math.hypot(clean[-1][0] - clean[0][0], clean[-1][1] - clean[0][1]) < 1e-6:
-        clean.pop()
-    pts = [(r, 0.0, zz) for r, zz in clean]
-    face = _face([_edge(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))])
+    face = _profile_face(prof)
     solid = _revolve(face, 360.0 if rng.random() < 0.9 else 180.0)
     circles = [e for e, kind, p0, p1 in _edge_list(solid) if kind in ("circle", "other")]
     if circles and rng.random() < 0.6:  # blended steps: tangent fillets
