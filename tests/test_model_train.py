@@ -224,3 +224,21 @@ def test_device_option(data, tmp_path, capsys):
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and "CUDA is not available" in err
         assert not (tmp_path / "x").exists()  # refused before any work
+
+
+def test_ema_is_the_exponential_average_of_the_step_weights():
+    """``fit(ema_decay=d)``: the average starts at the first step's weights, then
+    ema <- d * ema + (1 - d) * weights after every step."""
+    from types import SimpleNamespace
+
+    from nervecore.model import create_model
+
+    samples = [SimpleNamespace(points=p, curves=list(c)) for p, c in (_box(800, s, (1.0 + 0.2 * s, 1.0, 0.7)) for s in range(3))]
+    model = create_model("torch", resolution=16, width=8, seed=0)
+    seen = []
+    model.fit(samples, epochs=1, ema_decay=0.5, progress=lambda *a: seen.append(model.get_weights()))
+    expect = seen[0]
+    for w in seen[1:]:
+        expect = {n: 0.5 * expect[n] + 0.5 * w[n] for n in w}
+    assert all(np.allclose(model.ema[n], expect[n], atol=1e-6) for n in expect)
+    assert not all(np.allclose(model.ema[n], seen[-1][n]) for n in expect)
