@@ -157,6 +157,13 @@ def test_init_starts_a_new_run_from_weights(data, tmp_path, capsys):
     assert main(["train", "--data", str(d), "--out", str(tmp_path / "x"), "--init", str(first / "model.npz"),
                  "--width", "4", "--quiet"]) == 2
     assert "--init: options differ" in capsys.readouterr().err
+    # Another resolution is allowed: the same layers on finer (or coarser) cubes.
+    fine = tmp_path / "fine"
+    assert main(["train", "--data", str(d), "--out", str(fine), "--epochs", "1", "--val", "none", "--init",
+                 str(first / "model.npz"), "--resolution", "8", "--quiet"]) == 0
+    cfg8, w8, _, _ = read_weights(fine / "checkpoint.npz")
+    assert cfg8.resolution == 8 and cfg8.width == 8
+    assert {n: w8[n].shape for n in w8} == {n: w0[n].shape for n in w0}
 
 
 def test_augment_lists(data, tmp_path, capsys):

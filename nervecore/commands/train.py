@@ -42,8 +42,10 @@ _EPILOG = """examples:
 
 # Architecture flags: None means "the default" (or, with --resume, "as in the checkpoint").
 _ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate", "input_voxel")
-# Options a run started with --init may set differently from the weights it starts from.
-_INIT_FREE = ("learning_rate", "input_voxel")
+# Options a run started with --init may set differently from the weights it starts from. The
+# resolution is free: the inputs are in cube units and every layer acts per point or per cube
+# neighbourhood, so 32^3 weights are a start for a 64^3 model (the same layers on finer cubes).
+_INIT_FREE = ("learning_rate", "input_voxel", "resolution")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
