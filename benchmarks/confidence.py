@@ -55,11 +55,10 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import nervecore  # noqa: E402
-from nervecore.curve_extraction import extract_curves  # noqa: E402
+from nervecore.fitting import extract_curves  # noqa: E402
 from nervecore.evaluation import curve_points, load_shapes  # noqa: E402
-from nervecore.grid import cube_index  # noqa: E402
+from nervecore.grid import PWL, cube_index, to_pwl  # noqa: E402
 from nervecore.metrics import curve_distances, resample_curves  # noqa: E402
-from nervecore.pwl import PWL, to_pwl  # noqa: E402
 from nervecore.refine import refine  # noqa: E402
 
 SPACING = 0.01  # the protocol's resampling step

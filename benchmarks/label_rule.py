@@ -55,7 +55,7 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nervecore.metrics import resample  # noqa: E402
-from nervecore.transform import normalization_for  # noqa: E402
+from nervecore.grid import normalization_for  # noqa: E402
 
 L = 2.0 / 32  # cube edge at the packaged model's resolution, in the normalised frame
 STEP = L / 4  # arc-length spacing of the measured samples

@@ -28,11 +28,9 @@ import numpy as np
 
 import nervecore
 from nervecore.curves import Curve
-from nervecore.curve_extraction import extract_curves
-from nervecore.fitting import fit_path
-from nervecore.grid import NerveGrid, lower_neighbour_occupied
+from nervecore.fitting import extract_curves, fit_path
+from nervecore.grid import PWL, NerveGrid, lower_neighbour_occupied, to_pwl
 from nervecore.metrics import curve_distances, match_curves, resample, resample_curves
-from nervecore.pwl import PWL, to_pwl
 from nervecore.refine import refine
 
 DEFAULT_DATA = (

@@ -1,6 +1,6 @@
 """nervecore: sharp feature curves of CAD point clouds with NerVE (neural volumetric edges).
 
-The pipeline, one module a step::
+The pipeline, one sub-package a step (``grid``, ``refine``, ``fitting``)::
 
     points --(backend network)--> NerveGrid --to_pwl--> PWL --refine--> PWL --extract_curves--> [Curve]
     curves --encode--> NerveGrid            (ground truth, training, round-trip checks)
@@ -11,14 +11,11 @@ imported only when asked for by name.
 
 from . import metrics
 from .curves import Curve
-from .encode import encode
-from .curve_extraction import extract_curves
-from .grid import NerveGrid
+from .fitting import extract_curves
+from .grid import PWL, NerveGrid, Normalization, encode, normalization_for, to_pwl
 from .model import Model, create_model, load_model
 from .pipeline import Result, extract, from_grid
-from .pwl import PWL, to_pwl
 from .refine import refine
-from .transform import Normalization, normalization_for
 
 __version__ = "0.1.0"
 

@@ -25,11 +25,9 @@ from typing import Callable, Iterable, List, Optional
 
 import numpy as np
 
-from .encode import encode
-from .grid import NerveGrid
+from .grid import NerveGrid, encode, normalization_for
 from .metrics import MATCH_CD, curve_distances, grid_metrics, match_curves, resample
 from .pipeline import Result, from_grid
-from .transform import normalization_for
 
 __all__ = ["ShapeScore", "evaluate_shape", "evaluate", "summarise", "format_table", "perturb",
            "network_predictor", "gt_predictor", "teacher_forced_grid", "load_shapes", "curve_samples",

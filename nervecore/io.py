@@ -11,7 +11,7 @@ from typing import IO, TYPE_CHECKING, Iterator, List, Optional, Tuple
 
 if TYPE_CHECKING:  # imported lazily at run time: io stays importable on its own
     from .curves import Curve
-    from .pwl import PWL
+    from .grid import PWL
 
 __all__ = ["atomic_write", "save_curves", "load_curves", "save_step", "sample_counts", "CURVE_FORMATS",
            "SAVE_FORMATS", "curves_diagonal", "DEFAULT_SPACING", "MAX_SAMPLES", "JSON_SCHEMA"]
@@ -300,7 +300,7 @@ def _load_json(text: str):
     import numpy as np
 
     from .curves import Curve
-    from .pwl import PWL
+    from .grid import PWL
 
     try:
         doc = json.loads(text)
@@ -330,7 +330,7 @@ def _floats(parts, what: str):
 def _load_obj(text: str):
     import numpy as np
 
-    from .pwl import PWL
+    from .grid import PWL
 
     verts: List[List[float]] = []
     groups: List[Tuple[str, List[List[int]]]] = [("", [])]
@@ -374,7 +374,7 @@ _PLY_DTYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short"
 def _load_ply(raw: bytes):
     import numpy as np
 
-    from .pwl import PWL
+    from .grid import PWL
 
     if raw.split(b"\n", 1)[0].strip() != b"ply":
         raise ValueError("not a PLY file (no 'ply' magic line)")

@@ -41,7 +41,7 @@ from .grid import NerveGrid, cube_index, lower_neighbour_occupied
 from .input_policy import DEFAULT_VOXEL, voxel_representatives
 from .metrics import dilate_faces
 from .threads import knn_workers
-from .transform import Normalization, normalization_for
+from .grid import Normalization, normalization_for
 
 __all__ = [
     "ModelConfig",
@@ -459,7 +459,7 @@ def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, 
 
 def prepare_targets(curves, transform: Normalization, resolution: int) -> Targets:
     """Encode a shape's curves (input frame, like its points) with the points' normalisation."""
-    from .encode import encode
+    from .grid import encode
 
     polys = check_curves_input(curves)
     grid = encode([transform.to_grid(c) for c in polys], resolution)
@@ -479,7 +479,7 @@ def prepare_targets(curves, transform: Normalization, resolution: int) -> Target
 
 def check_curves_input(curves) -> List[np.ndarray]:
     """Curves as a list of finite (n, 3) float64 polylines (before normalisation)."""
-    from .encode import check_finite_polylines
+    from .grid import check_finite_polylines
 
     return check_finite_polylines(curves)
 

@@ -16,9 +16,8 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .curves import Curve
-from .curve_extraction import extract_curves
-from .grid import NerveGrid
-from .pwl import PWL, to_pwl
+from .fitting import extract_curves
+from .grid import PWL, NerveGrid, to_pwl
 from .refine import refine
 
 __all__ = ["Result", "extract", "from_grid"]
@@ -158,7 +157,7 @@ def extract(
     (``Model.predict(points, tta=K)``; 1 = off).
     """
     from .model import check_points, check_tta, load_model
-    from .transform import check_scale
+    from .grid import check_scale
 
     pts = check_points(points)
     k = check_tta(tta)

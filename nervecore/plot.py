@@ -18,7 +18,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .io import atomic_write
-from .pwl import PWL
+from .grid import PWL
 
 __all__ = ["KIND_COLORS", "GT_COLOR", "DISTANCE_COLORS", "DISTANCE_STEPS", "save_plot", "plot_png",
            "plot_html", "plot_training", "distance_colors"]

@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 
 import nervecore
 from nervecore.metrics import resample_curves
-from nervecore.pwl import to_pwl
+from nervecore.grid import to_pwl
 
 R = 16
 

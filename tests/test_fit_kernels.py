@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 from nervecore import PWL
 from nervecore.curves import Curve
-from nervecore.fitting import FIT_DEFAULTS, _chain_fits, _turns, fit_bspline, path_pieces, piece_curve
-from nervecore.primitive_fits import _arc_fit, _circle_fit, _kasa, _line_fit, _line_ok, _line_ok_floats, _ok, _pca_frame
+from nervecore.fitting import FIT_DEFAULTS, fit_bspline, path_pieces, piece_curve
+from nervecore.fitting.segmentation import _chain_fits, _turns
+from nervecore.fitting.primitives import _arc_fit, _circle_fit, _kasa, _line_fit, _line_ok, _line_ok_floats, _ok, _pca_frame
 
 from .test_refine import L, R, random_graphs
 
@@ -53,7 +54,7 @@ def test_short_line_test_in_floats_agrees_with_the_array_code(p):
 
 @given(chains(min_n=3, max_n=30), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
 def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
-    import nervecore.primitive_fits as fitting
+    import nervecore.fitting.primitives as fitting
 
     small = fitting._arc_fit_floats(p, *tols)
     saved = fitting._SMALL_ARC
@@ -74,8 +75,8 @@ def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
 
 def _reference_chord_plane(P, e1):
     """The plane through the chord from the offsets across it, vertex by vertex (the
-    formulation :func:`nervecore.primitive_fits._chord_plane` takes from the scatter matrix)."""
-    from nervecore.primitive_fits import _perp_basis_floats
+    formulation :func:`nervecore.fitting.primitives._chord_plane` takes from the scatter matrix)."""
+    from nervecore.fitting.primitives import _perp_basis_floats
 
     u2, u3 = (np.array(u) for u in _perp_basis_floats(e1))
     y2, y3 = P @ u2, P @ u3
@@ -86,7 +87,7 @@ def _reference_chord_plane(P, e1):
 
 @given(chains(min_n=3, max_n=80))
 def test_chord_plane_matches_the_per_vertex_formulation(p):
-    from nervecore.primitive_fits import _chord_plane
+    from nervecore.fitting.primitives import _chord_plane
 
     P = p - p[0]
     L = float(np.linalg.norm(P[-1]))
@@ -320,7 +321,7 @@ def test_bspline_knots_are_the_parameter_quantiles(p):
 @given(st.integers(0, 2**31), st.integers(3, 32), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
        st.sampled_from([0.0, 0.1, 0.3]))
 def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, n, r, span, noise):
-    import nervecore.primitive_fits as fitting
+    import nervecore.fitting.primitives as fitting
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0, span, n, endpoint=span > 6.2)
@@ -382,7 +383,7 @@ def piecewise_chains(draw) -> np.ndarray:
 @given(st.one_of(piecewise_chains(), chains(min_n=8)), st.booleans())
 def test_neighbouring_lines_exit_changes_no_result(pts, closed):
     """The early exit for two neighbouring lines gives what the full segmentation gives."""
-    import nervecore.fitting as fitting
+    import nervecore.fitting.segmentation as fitting
 
     if closed:
         pts = np.concatenate([pts, pts[:1]])
@@ -403,7 +404,7 @@ def test_neighbouring_lines_exit_changes_no_result(pts, closed):
 # ---------------------------------------------------------------------- fast paths of the fits
 @given(chains(min_n=2, max_n=120), st.sampled_from([1.0, 1e-150, 1e150, 1e-300]))
 def test_size_bound_is_at_least_the_largest_coordinate_or_zero(p, scale):
-    from nervecore.primitive_fits import _scatter, _size_bound
+    from nervecore.fitting.primitives import _scatter, _size_bound
 
     P = (p - p[0]) * scale
     bound = _size_bound(_scatter(P))
@@ -412,7 +413,7 @@ def test_size_bound_is_at_least_the_largest_coordinate_or_zero(p, scale):
 
 @given(chains(min_n=3, max_n=40), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
 def test_arc_fit_without_arrays_is_the_arc_fit_with_them(p, tols):
-    from nervecore.primitive_fits import _with_arrays
+    from nervecore.fitting.primitives import _with_arrays
 
     full, light = _arc_fit(p, *tols), _arc_fit(p, *tols, arrays=False)
     assert (full is None) == (light is None)
@@ -427,7 +428,7 @@ def test_arc_fit_without_arrays_is_the_arc_fit_with_them(p, tols):
 
 @given(st.integers(0, 2**31), st.integers(3, 30), st.sampled_from([0.0, 0.1, 0.3]))
 def test_plane_circle_in_floats_and_with_array_products_agree(seed, n, noise):
-    import nervecore.primitive_fits as fitting
+    import nervecore.fitting.primitives as fitting
 
     rng = np.random.default_rng(seed)
     t = np.linspace(0, rng.uniform(0.5, 6.3), n)

@@ -8,7 +8,7 @@ import sys
 
 def test_import_nervecore_does_not_import_frameworks():
     code = (
-        "import sys, nervecore, nervecore.metrics, nervecore.pwl, nervecore.encode, nervecore.cli\n"
+        "import sys, nervecore, nervecore.metrics, nervecore.grid, nervecore.refine, nervecore.fitting, nervecore.cli\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in {'torch', 'jax', 'jaxlib', 'tensorflow'})\n"
         "print(','.join(bad))\n"
     )

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from nervecore import PWL, extract_curves
 from nervecore.fitting import FIT_DEFAULTS, fit_path
-from nervecore.meeting_points import CURVE, EPS, MAX_SHIFT, PRIOR, SIDE_VERTICES, junction_points
+from nervecore.fitting.meeting_points import CURVE, EPS, MAX_SHIFT, PRIOR, SIDE_VERTICES, junction_points
 
 from .test_refine import L, R, random_graphs
 

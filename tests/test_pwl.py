@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import nervecore
 from nervecore import PWL, NerveGrid
-from nervecore.pwl import resample_segments
+from nervecore.grid import resample_segments
 
 
 @st.composite

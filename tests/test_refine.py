@@ -105,7 +105,7 @@ def test_steps_inside_refine_match_the_public_ones(g, r):
 
     from nervecore.refine import trim_hooks
 
-    rm = sys.modules["nervecore.refine"]
+    rm = sys.modules["nervecore.refine.steps"]
     g = clean(g, r)
     steps = (collapse_small_cycles, trim_hooks, reconnect, bridge, close_ends, merge_multipaths,
              lambda x, r: remove_spurs(x, r, brep=False, isolated=False), remove_spurs,
@@ -281,7 +281,7 @@ def test_options_are_checked():
 
 def _random_tracked_graph(rng, n):
     """clean()'s output (simple, sorted rows) of a random sparse graph, tracked as in refine."""
-    from nervecore.refine import _track
+    from nervecore.refine.steps import _track
 
     v = rng.uniform(-1.0, 1.0, (n, 3))
     e = rng.integers(0, n, (int(rng.integers(1, 2 * n)), 2))
@@ -289,7 +289,7 @@ def _random_tracked_graph(rng, n):
 
 
 def test_junction_short_cycle_prefilter_matches_the_edge_test():
-    from nervecore.refine import _junction_on_short_cycle, _on_short_cycle
+    from nervecore.refine.steps import _junction_on_short_cycle, _on_short_cycle
 
     rng = np.random.default_rng(7)
     seen = set()
@@ -307,7 +307,7 @@ def test_junction_short_cycle_prefilter_matches_the_edge_test():
 
 
 def test_adding_edges_to_a_tracked_graph_matches_simple_edges():
-    from nervecore.refine import _simple_edges, _with_edges
+    from nervecore.refine.steps import _simple_edges, _with_edges
 
     rng = np.random.default_rng(8)
     for _ in range(300):

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import nervecore
 from nervecore.data import AxisSymmetry
 from nervecore.data.shape import Shape
-from nervecore.transform import Normalization
+from nervecore.grid import Normalization
 from nervecore.symmetry import apply_to_cubes, apply_to_grid_arrays, invert, signed_permutations
 
 from .shapes import box_shape

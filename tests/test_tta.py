@@ -20,7 +20,7 @@ from nervecore.evaluation import network_predictor  # noqa: E402
 from nervecore.grid import lower_neighbour_occupied  # noqa: E402
 from nervecore.model import prepare_inputs  # noqa: E402
 from nervecore.symmetry import apply_to_cubes, apply_to_grid_arrays, invert, signed_permutations  # noqa: E402
-from nervecore.transform import Normalization  # noqa: E402
+from nervecore.grid import Normalization  # noqa: E402
 
 from .shapes import box_shape  # noqa: E402
 

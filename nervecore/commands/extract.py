@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     from nervecore.cli import detail, say, warn
     from nervecore.data import read_points
     from nervecore.pipeline import extract
-    from nervecore.transform import check_scale
+    from nervecore.grid import check_scale
 
     t_import = time.perf_counter()
     if not args.input.is_file():

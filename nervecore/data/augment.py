@@ -20,7 +20,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..grid import cube_size
-from ..transform import Normalization
+from ..grid import Normalization
 from .shape import Shape, normalize_together
 
 __all__ = ["Noise", "Resample", "Rotate", "Normalize", "AxisSymmetry", "ScanVariation", "Compose", "augment",

@@ -23,7 +23,7 @@ from typing import Callable, Iterator, List, Optional, Sequence
 import numpy as np
 
 from ..io import atomic_write
-from ..transform import Normalization
+from ..grid import Normalization
 from .augment import Normalize
 from .brep import DEFAULT_SHARP_ANGLE
 from .shape import Shape
@@ -361,7 +361,7 @@ class Dataset:
         shape = self.shape(index)
         grid = None
         if self.resolution is not None:
-            from ..encode import encode
+            from ..grid import encode
 
             try:
                 grid = encode(shape.curves, self.resolution)

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..io import atomic_write
 from ..quiet import QuietStdout
-from ..transform import Normalization
+from ..grid import Normalization
 from .brep import BRepOptions, require_ocp, sample_surface, shape_from_brep
 from .shape import Shape, kind_code, kind_from_code, normalize_together
 

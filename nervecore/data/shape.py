@@ -14,7 +14,7 @@ from typing import List, Optional, Sequence
 
 import numpy as np
 
-from ..transform import Normalization
+from ..grid import Normalization
 
 __all__ = ["Shape", "CURVE_KINDS", "KIND_CODES", "kind_code", "kind_from_code"]
 
@@ -156,7 +156,7 @@ def normalize_together(
 ) -> Normalization:
     """Bounding-box centre to the origin and largest |coordinate| to ``extent``, over points,
     curve vertices and ``extra`` (e.g. mesh vertices) together."""
-    from ..transform import normalization_for
+    from ..grid import normalization_for
 
     parts = [np.asarray(points, dtype=np.float64).reshape(-1, 3)]
     parts += [np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in curves]

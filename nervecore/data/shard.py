@@ -38,7 +38,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..transform import Normalization
+from ..grid import Normalization
 from .shape import Shape, kind_code, kind_from_code
 
 __all__ = ["SHARD_FORMAT", "SHARD_VERSION", "Shard", "is_shard", "pack", "select", "write_shard"]

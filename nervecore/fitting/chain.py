@@ -15,7 +15,7 @@ from typing import Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-from .primitive_fits import flat_arc
+from .primitives import flat_arc
 
 __all__ = ["ChainFits"]
 
@@ -26,9 +26,9 @@ class ChainFits:
     """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
 
     ``single_line(points) -> bool`` and ``single_arc(points) -> fit or None`` are the
-    one-range tests (a fit is ``nervecore.primitive_fits``' (kind, params, residuals) of an "arc" or
+    one-range tests (a fit is ``nervecore.fitting.primitives``' (kind, params, residuals) of an "arc" or
     a "circle" back to the range's start; it is kept, so accepted pieces are not refitted);
-    ``mx`` and ``flat_turn_deg`` define the flat-arc rule of :func:`nervecore.fitting._prim`.
+    ``mx`` and ``flat_turn_deg`` define the flat-arc rule of :func:`nervecore.fitting.segmentation._prim`.
     """
 
     def __init__(self, pts: np.ndarray, mx: float, flat_turn_deg: float,
@@ -80,7 +80,7 @@ class ChainFits:
         return self.line(a, b) if kind == "line" else self.arc(a, b)
 
     def prim_kind(self, a: int, b: int) -> Optional[str]:
-        """The kind :func:`nervecore.fitting._prim` picks for pts[a..b]: "line", "arc",
+        """The kind :func:`nervecore.fitting.segmentation._prim` picks for pts[a..b]: "line", "arc",
         "circle" or None; a flat arc (turning less than flat_turn, bowing less than mx)
         counts as a line."""
         if self.line(a, b):
@@ -93,7 +93,7 @@ class ChainFits:
         return "line" if self._flat(fit[1]) else "arc"
 
     def _flat(self, params: dict) -> Optional[bool]:
-        """:func:`nervecore.primitive_fits.flat_arc` with this chain's mx and flat_turn."""
+        """:func:`nervecore.fitting.primitives.flat_arc` with this chain's mx and flat_turn."""
         return flat_arc(params, self.mx, self.flat_turn)
 
     def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:

@@ -1,4 +1,4 @@
-"""The line, arc and circle fits behind the segmentation (:mod:`nervecore.fitting`).
+"""The line, arc and circle fits behind the segmentation (:mod:`nervecore.fitting.segmentation`).
 
 A fit is ``(kind, params, residuals)`` with ``params`` as :class:`nervecore.curves.Curve`
 wants them: a line is the chord of a range, an arc the least-squares circle through both
@@ -20,7 +20,7 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-__all__: List[str] = []  # internal: used by nervecore.fitting and nervecore.curve_extraction
+__all__: List[str] = []  # internal: used by nervecore.fitting.segmentation and nervecore.fitting.extraction
 
 # A fit is (kind, params, residuals); params as Curve wants them. Curves are built only for
 # accepted pieces, because building one validates its parameters (slow in the inner loops).

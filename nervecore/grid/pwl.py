@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components as _cc
 
-from .grid import NerveGrid
+from .nervegrid import NerveGrid
 
 __all__ = ["PWL", "to_pwl", "resample_segments"]
 

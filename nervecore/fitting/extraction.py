@@ -1,10 +1,10 @@
 """PWL graph -> parametric curves (paper Sec. 3.3 "graph search", supplement A.2 "fitting").
 
 Endpoints are the vertices of degree != 2; curves are the paths between endpoints and the
-closed loops of degree-2 vertices (:meth:`nervecore.pwl.PWL.paths`). Each path is split where
+closed loops of degree-2 vertices (:meth:`nervecore.grid.PWL.paths`). Each path is split where
 the CAD primitive changes - at sharp corners and where a line/arc fit breaks - and every piece
 fitted (:func:`nervecore.fitting.path_pieces`), with each junction vertex first moved to where
-its paths meet (:mod:`nervecore.meeting_points`: a junction cube's point is the mean of all
+its paths meet (:mod:`nervecore.fitting.meeting_points`: a junction cube's point is the mean of all
 its curves, off each of them). Then, at each junction, two pieces that
 continue each other smoothly and together still fit one line or arc (a line running through
 a T-junction, a circle through the vertices where other edges meet it) are merged, so each
@@ -18,11 +18,11 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .curves import Curve
-from .fitting import FIT_DEFAULTS, Piece, _end_tangents, _path_pieces, _prim, piece_curve
+from ..curves import Curve
+from .segmentation import FIT_DEFAULTS, Piece, _end_tangents, _path_pieces, _prim, piece_curve
 from .meeting_points import junction_points_flat
-from .primitive_fits import _arc_fit, _cross_floats, _dot3, _floats3
-from .pwl import PWL
+from .primitives import _arc_fit, _cross_floats, _dot3, _floats3
+from ..grid import PWL
 
 __all__ = ["extract_curves"]
 

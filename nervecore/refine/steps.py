@@ -38,8 +38,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
-from .grid import cube_size
-from .pwl import PWL
+from ..grid import PWL, cube_size
 
 __all__ = [
     "DEFAULTS",

@@ -43,7 +43,7 @@ def junction_points(v: np.ndarray, paths: List[np.ndarray], deg: np.ndarray, l: 
     """A copy of the vertex array ``v`` with every junction (degree > 2) that has at least two
     incident paths with two or more interior vertices moved to their meeting point.
 
-    ``paths`` are the graph's paths (:meth:`nervecore.pwl.PWL.paths`), ``deg`` its vertex
+    ``paths`` are the graph's paths (:meth:`nervecore.grid.PWL.paths`), ``deg`` its vertex
     degrees, ``l`` the cube edge."""
     if not paths:
         return np.array(v, dtype=np.float64, copy=True)

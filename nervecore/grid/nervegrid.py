@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from .transform import Normalization
+from .normalization import Normalization
 
 __all__ = ["NerveGrid", "cube_size", "cube_index", "cube_centers", "lower_neighbour_occupied"]
 
@@ -214,7 +214,7 @@ class NerveGrid:
             data["occupancy_prob"] = self.occupancy_prob
         if self.orientation_prob is not None:
             data["orientation_prob"] = self.orientation_prob
-        from .io import atomic_write  # local import: io depends on grid
+        from ..io import atomic_write  # local import: io depends on grid
 
         with atomic_write(path, "wb") as fh:
             np.savez_compressed(fh, **data)

@@ -5,8 +5,8 @@ there): a line is the chord, an arc is the least-squares circle through both end
 through the chord, algebraic fit with the ends as constraints), a B-spline is a least-squares
 ``make_lsq_spline`` fit with its end control points pinned. Closed loops of degree-2 vertices
 first try a free 3D circle (PCA plane + algebraic 2D circle, as the paper). The line / arc /
-circle fits themselves live in :mod:`nervecore.primitive_fits`; a chain's fits are memoised
-by :class:`nervecore.chain_fits.ChainFits` while it is segmented.
+circle fits themselves live in :mod:`nervecore.fitting.primitives`; a chain's fits are memoised
+by :class:`nervecore.fitting.chain.ChainFits` while it is segmented.
 
 Tolerances are in units of the cube edge ``l``: a fit is accepted when the RMS distance of the
 path's vertices to it is below ``fit_tol * l`` and the largest below ``fit_max * l``.
@@ -22,9 +22,9 @@ from scipy.interpolate import BSpline, make_lsq_spline
 from scipy.sparse import csr_matrix, identity
 from scipy.sparse.linalg import spsolve
 
-from .chain_fits import ChainFits
-from .curves import Curve
-from .primitive_fits import (
+from .chain import ChainFits
+from ..curves import Curve
+from .primitives import (
     _ONES3,
     _SMALL_LINE,
     Vec3,
@@ -351,7 +351,7 @@ class _ChainTests(ChainFits):
         self._rows: List[List[float]] = pts.tolist()
 
     def _test_line(self, a: int, b: int) -> bool:
-        """:func:`nervecore.primitive_fits._line_ok` of pts[a..b], step by step."""
+        """:func:`nervecore.fitting.primitives._line_ok` of pts[a..b], step by step."""
         rows, n = self._rows, b - a + 1
         if n <= _SMALL_LINE:
             return _line_ok_floats(rows[a : b + 1], self._tol, self.mx)
@@ -361,7 +361,7 @@ class _ChainTests(ChainFits):
 
 
 def _chain_fits(pts: np.ndarray, o: dict, l: float) -> ChainFits:
-    """The memoised line / arc tests of one chain (see :mod:`nervecore.chain_fits`)."""
+    """The memoised line / arc tests of one chain (see :mod:`nervecore.fitting.chain`)."""
     return _ChainTests(pts, o["fit_tol"] * l, o["fit_max"] * l, o["flat_turn"])
 
 

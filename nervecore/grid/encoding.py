@@ -27,7 +27,7 @@ from typing import Sequence, Tuple
 
 import numpy as np
 
-from .grid import NerveGrid
+from .nervegrid import NerveGrid
 
 __all__ = ["encode", "check_curves", "check_finite_polylines", "as_polylines"]
 
