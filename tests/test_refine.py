@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from nervecore import PWL, refine
 from nervecore.refine import (
     DEFAULTS,
+    SimpleGraph,
     bridge,
     clean,
     close_ends,
@@ -19,7 +20,13 @@ from nervecore.refine import (
     merge_multipaths,
     reconnect,
     remove_spurs,
+    trim_hooks,
 )
+from nervecore.refine.cleanup import on_short_cycle
+from nervecore.refine.graph import simple_edges
+from nervecore.refine.prune import remove_protrusions
+
+from . import refine_reference
 
 R = 64
 L = 2.0 / R
@@ -89,32 +96,56 @@ def test_refine_never_raises_on_random_graphs(g, r, brep):
 @settings(max_examples=30)
 def test_every_step_accepts_any_simple_graph(g):
     g = clean(g, R)
-    for step in (collapse_small_cycles, reconnect, bridge, close_ends, remove_spurs, merge_multipaths):
+    before = set(map(tuple, g.vertices.tolist()))
+    for step in (collapse_small_cycles, trim_hooks, reconnect, bridge, close_ends, remove_spurs, merge_multipaths):
         out = step(g, R)
         assert isinstance(out, PWL)
-        assert out.num_vertices >= 0
+        is_simple_and_compact(out)
+        assert np.all(np.isfinite(out.vertices))
+        if step not in (bridge, collapse_small_cycles):  # the only steps that make new vertices
+            assert set(map(tuple, out.vertices.tolist())) <= before, step.__name__
+        if step in (trim_hooks, remove_spurs, merge_multipaths):  # these only remove
+            assert out.num_edges <= g.num_edges, step.__name__
 
 
-@given(random_graphs(), st.sampled_from([8, 32, 64]))
+@given(random_graphs(), st.integers(0, 7))
 @settings(max_examples=60)
-def test_steps_inside_refine_match_the_public_ones(g, r):
-    # Inside refine the steps see simple graphs with sorted edges and take shortcuts (walks
-    # for short spurs, junction paths for multi-paths, neighbour sums); they must give what
-    # the general code gives, bit for bit.
-    import sys
+def test_simple_graph_kernels_match_the_general_references(g, steps):
+    # Inside refine the graph is simple with sorted rows: walks follow neighbour-id sums and
+    # junction paths come from pointer doubling; the general forms (tests/refine_reference.py)
+    # must give the same, bit for bit.
+    s = SimpleGraph.from_pwl(clean(g, R))
+    ends, back, tails = s.walks(steps)
+    r_ends, r_back, r_tails = refine_reference.chain_back(s.vertices, s.edges, steps)
+    assert np.array_equal(ends, r_ends) and np.array_equal(back, r_back) and np.array_equal(tails, r_tails)
+    label, end_v = s.junction_paths()
+    r_label, r_end_v = refine_reference.junction_paths(s.vertices, s.edges)
+    assert np.array_equal(label, r_label)
+    assert np.array_equal(np.sort(end_v, axis=1), np.sort(r_end_v, axis=1))  # each path's two ends, in either order
+    h_ends, u, w = refine_reference.hook_ends(s.vertices, s.edges)
+    nsum, deg = s.neighbour_sums(), s.degrees()
+    ones = (deg == 1).nonzero()[0]
+    assert np.array_equal(h_ends, ones[deg[nsum[ones]] == 2])
+    assert np.array_equal(u, nsum[h_ends]) and np.array_equal(w, nsum[u] - h_ends)
 
-    from nervecore.refine import trim_hooks
 
-    rm = sys.modules["nervecore.refine.steps"]
-    g = clean(g, r)
-    steps = (collapse_small_cycles, trim_hooks, reconnect, bridge, close_ends, merge_multipaths,
-             lambda x, r: remove_spurs(x, r, brep=False, isolated=False), remove_spurs,
-             lambda x, r: remove_spurs(x, r, brep=True))
-    for step in steps:
-        tracked = rm._track(rm._graph(g.vertices, g.edges))
-        a, b = step(g, r), step(tracked, r)
-        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.edges, b.edges)
-        assert a.edges.dtype == b.edges.dtype == np.int64
+@given(random_graphs(), st.integers(3, 20), st.booleans())
+@settings(max_examples=60)
+def test_spur_kernels_agree(g, n_p, isolated):
+    s = SimpleGraph.from_pwl(clean(g, R))
+    a = remove_protrusions(s, n_p, isolated=isolated, method="walks")
+    b = remove_protrusions(s, n_p, isolated=isolated, method="paths")
+    assert (a is s) == (b is s)
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.edges, b.edges)
+    assert a.edges.dtype == b.edges.dtype == np.int64
+
+
+def test_spur_kernel_choice_is_checked():
+    s = SimpleGraph.from_pwl(graph((line_pts([0, 0, 0], [0.3, 0, 0]), False)))
+    with pytest.raises(ValueError, match="method"):
+        remove_protrusions(s, 5, brep=True, method="walks")
+    with pytest.raises(ValueError, match="method"):
+        remove_protrusions(s, 5, method="fast")
 
 
 @pytest.mark.parametrize(
@@ -279,43 +310,37 @@ def test_options_are_checked():
     assert set(DEFAULTS) >= {"delta_r", "n_p", "delta_p", "brep", "consistency"}
 
 
-def _random_tracked_graph(rng, n):
-    """clean()'s output (simple, sorted rows) of a random sparse graph, tracked as in refine."""
-    from nervecore.refine.steps import _track
-
+def _random_simple_graph(rng, n):
+    """clean()'s output (simple, sorted rows) of a random sparse graph, as refine passes it."""
     v = rng.uniform(-1.0, 1.0, (n, 3))
     e = rng.integers(0, n, (int(rng.integers(1, 2 * n)), 2))
-    return _track(clean(PWL(v, e), R))
+    return SimpleGraph.from_pwl(clean(PWL(v, e), R))
 
 
 def test_junction_short_cycle_prefilter_matches_the_edge_test():
-    from nervecore.refine.steps import _junction_on_short_cycle, _on_short_cycle
-
     rng = np.random.default_rng(7)
     seen = set()
     for _ in range(400):
-        g = _random_tracked_graph(rng, int(rng.integers(2, 40)))
+        g = _random_simple_graph(rng, int(rng.integers(2, 40)))
         if g.num_edges == 0:
             continue
         deg = g.degrees()
-        on = _on_short_cycle(g.num_vertices, g.edges)
+        on = on_short_cycle(g.num_vertices, g.edges)
         at_junction = (deg[g.edges[:, 0]] > 2) | (deg[g.edges[:, 1]] > 2)
         expected = bool((on & at_junction).any())  # a short cycle has an edge at each of its vertices
-        assert _junction_on_short_cycle(g) == expected
+        assert g.junction_on_short_cycle() == expected
         seen.add(expected)
     assert seen == {True, False}
 
 
 def test_adding_edges_to_a_tracked_graph_matches_simple_edges():
-    from nervecore.refine.steps import _simple_edges, _with_edges
-
     rng = np.random.default_rng(8)
     for _ in range(300):
-        g = _random_tracked_graph(rng, int(rng.integers(2, 30)))
+        g = _random_simple_graph(rng, int(rng.integers(2, 30)))
         n = g.num_vertices + int(rng.integers(1, 3))  # new vertices, as bridge adds
         new = rng.integers(0, n, (int(rng.integers(0, 6)), 2))
         if len(new) and g.num_edges and rng.random() < 0.5:
             new[0] = g.edges[int(rng.integers(0, g.num_edges))][::-1]  # an edge it already has
-        expected = _simple_edges(np.concatenate([g.edges, new]))
-        got = _with_edges(g, new, n)
+        expected = simple_edges(np.concatenate([g.edges, new]))
+        got = g.with_edges(new, n)
         assert got.dtype == expected.dtype and np.array_equal(got, expected)

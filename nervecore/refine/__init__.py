@@ -2,25 +2,26 @@
 
     PWL --refine--> PWL
 
-:func:`refine` runs the steps below to a fixed point; each step is public on its own.
+:func:`refine` (``driver``) cleans the graph into a :class:`SimpleGraph` (``graph``: cached
+degrees, neighbours, dangling ends and path summary) and runs the repair steps on it to a
+fixed point with :class:`RefineOptions` (``options``): clean-up and small cycles
+(``cleanup``), gaps at dangling ends (``gaps``), spurs and multi-paths (``prune``). Each step
+is public on its own, on any :class:`~nervecore.grid.PWL`.
 """
 
-from .steps import (
-    DEFAULTS,
-    bridge,
-    clean,
-    close_ends,
-    collapse_small_cycles,
-    merge_multipaths,
-    reconnect,
-    refine,
-    remove_spurs,
-    trim_hooks,
-)
+from .cleanup import clean, collapse_small_cycles
+from .driver import refine, refine_graph
+from .gaps import bridge, close_ends, reconnect, trim_hooks
+from .graph import SimpleGraph
+from .options import DEFAULTS, RefineOptions
+from .prune import merge_multipaths, remove_spurs
 
 __all__ = [
     "DEFAULTS",
+    "RefineOptions",
+    "SimpleGraph",
     "refine",
+    "refine_graph",
     "clean",
     "trim_hooks",
     "reconnect",

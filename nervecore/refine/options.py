@@ -1,0 +1,93 @@
+"""The options of :func:`nervecore.refine.refine`: the defaults (in units of the cube edge l)
+and :class:`RefineOptions`, built once from the resolution with every length in grid units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict
+
+import numpy as np
+
+from ..grid import cube_size
+
+__all__ = ["DEFAULTS", "RefineOptions"]
+
+#: Default options of :func:`refine` (distances in units of l).
+DEFAULTS: Dict[str, float] = {
+    "delta_r": 4.0,  # reconnection radius (paper: 4l, supplement Tab. 5)
+    "consistency": float(np.sqrt(2.0)),  # t1.t2 + t2.t3 threshold (paper, fixed)
+    "n_p": 5,  # protruding paths with fewer vertices are removed (paper: 5)
+    # Multi-path distance (paper: 2l). 1l, chosen on the held-out synthetic split with the
+    # retrained network (parametric CD 0.0130 -> 0.0119, median 0.0039 -> 0.0028 over 330
+    # parts): 2l merged the two sides of thin parallel features (slots, thin walls, two arcs
+    # of a ring) into one; on GT grids the post-processing benchmark is the same or better.
+    "delta_p": 1.0,
+    "brep": True,  # remove long protruding paths too (the paper's experiments)
+    # brep: protruding paths still ending free after the repairs are removed when they have
+    # fewer vertices than this (twice n_p: spurs and stray branches). A longer one is taken
+    # for a real curve whose far junction the grid lost (a few dropped cubes the repairs
+    # could not bridge): removing it loses more curve than keeping a stray costs. inf gives
+    # the paper's rule (every protruding path).
+    "protrusion_max": 10,
+    # Tangent of a dangling end: the chord over its last `tangent_steps` edges (3 edges
+    # ~ 3l average out a cube point's position noise yet stay local).
+    "tangent_steps": 3,
+    # Bridging: a ray counts as meeting a point (or another ray) within one cube edge - the
+    # largest error of a cube point that still lies in the right cube's neighbourhood.
+    "bridge_tol": 1.0,
+    # Coincident vertices: closer than this fraction of l (float noise, repeated points).
+    "merge_tol": 1e-6,
+    # A dangling end whose last edge turns by more than this is a stray cube, not a curve end
+    # (a one-cube spur leaves at ~90 degrees; 60 keeps clear of the 45-degree corner test).
+    "hook_angle": 60.0,
+    # Small cycles: vertices within a ball of radius sqrt(3) l (one 2x2x2 block of cubes).
+    "cycle_radius": float(np.sqrt(3.0)),
+    # Every step either removes structure or joins two dangling ends, so a few rounds reach
+    # the fixed point; the cap is a hard guarantee that `refine` terminates.
+    "max_rounds": 8,
+}
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Every option of :func:`refine` for one resolution; the ``*_len`` fields are the
+    distances of :data:`DEFAULTS` times the cube edge ``l = 2 / resolution`` (grid units)."""
+
+    resolution: int
+    merge_tol_len: float
+    cycle_radius_len: float
+    hook_angle: float
+    delta_r_len: float
+    consistency: float
+    tangent_steps: int
+    n_p: int
+    bridge_tol_len: float
+    delta_p_len: float
+    brep: bool
+    protrusion_max: float
+    max_rounds: int
+
+    @classmethod
+    def build(cls, resolution: int, **overrides) -> "RefineOptions":
+        """The options at ``resolution`` with ``overrides`` (names of :data:`DEFAULTS`,
+        distances in units of l) in place of the defaults; unknown names raise ``ValueError``."""
+        unknown = set(overrides) - set(DEFAULTS)
+        if unknown:
+            raise ValueError(f"unknown refine option(s): {sorted(unknown)}; known: {sorted(DEFAULTS)}")
+        o = {**DEFAULTS, **overrides}
+        l = cube_size(resolution)
+        return cls(
+            resolution=int(resolution),
+            merge_tol_len=o["merge_tol"] * l,
+            cycle_radius_len=o["cycle_radius"] * l,
+            hook_angle=o["hook_angle"],
+            delta_r_len=o["delta_r"] * l,
+            consistency=o["consistency"],
+            tangent_steps=o["tangent_steps"],
+            n_p=o["n_p"],
+            bridge_tol_len=o["bridge_tol"] * l,
+            delta_p_len=o["delta_p"] * l,
+            brep=o["brep"],
+            protrusion_max=o["protrusion_max"],
+            max_rounds=int(o["max_rounds"]),
+        )
