@@ -2,10 +2,11 @@
 
 Ground-truth grids at 64^3 (``nervecore.encode``), decoded with ``to_pwl``, then either the
 plain path search (no refinement, one curve per path: the baseline) or ``refine`` +
-``extract_curves``. Corrupted grids fail the way learned grids do (seeded, always valid):
-drop 3% of the occupied cubes; add one-cube spurs into empty face neighbours at 2% of the
-occupied cubes; flip 2% of the face flags between occupied neighbours; jitter every point by
-an isotropic Gaussian of RMS length 0.15 l, clipped into its cube.
+``extract_curves``. Corrupted grids fail the way learned grids do
+(``nervecore.grid.corruption.corrupt``: seeded, always valid): drop 3% of the occupied cubes;
+add one-cube spurs into empty face neighbours at 2% of the occupied cubes; flip 2% of the
+face flags between occupied neighbours; jitter every point by an isotropic Gaussian of RMS
+length 0.15 l, clipped into its cube.
 
 Scores use the dev set's protocol (outputs mapped back to its frame, everything resampled every
 0.01): PWL and parametric CD / HD, and the curve-instance F1 (``nervecore.metrics.match_curves``:
@@ -29,7 +30,8 @@ import numpy as np
 import nervecore
 from nervecore.curves import Curve
 from nervecore.fitting import extract_curves, fit_path
-from nervecore.grid import PWL, NerveGrid, lower_neighbour_occupied, to_pwl
+from nervecore.grid import PWL, to_pwl
+from nervecore.grid.corruption import corrupt
 from nervecore.metrics import curve_distances, match_curves, resample, resample_curves
 from nervecore.refine import refine
 
@@ -40,52 +42,6 @@ DEFAULT_DATA = (
 )
 MATCH_CD = 0.002  # the issue's curve-instance match threshold
 SPACING = 0.01  # the protocol's resampling step
-
-
-# ---------------------------------------------------------------------- corruption
-def corrupt(grid: NerveGrid, seed: int, drop: float = 0.03, spurs: float = 0.02, flips: float = 0.02,
-            jitter: float = 0.15) -> NerveGrid:
-    """A seeded, valid corrupted copy of a GT grid (see the module docstring)."""
-    rng = np.random.default_rng(seed)
-    r = grid.resolution
-    l = 2.0 / r
-    occ = grid.occupancy.copy()
-    ori = grid.orientation.copy()
-    pts = grid.points.copy()
-    idx = np.argwhere(occ)
-    n = len(idx)
-    # 1. drop cubes (and every flag touching them)
-    gone = idx[rng.choice(n, size=int(round(drop * n)), replace=False)] if n else idx[:0]
-    occ[tuple(gone.T)] = False
-    # 2. spurs: one new cube in an empty face neighbour, joined to its cube
-    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
-    for c in idx[rng.choice(n, size=int(round(spurs * n)), replace=False)] if n else []:
-        if not occ[tuple(c)]:
-            continue
-        for s in rng.permutation(6):
-            q = c + steps[s]
-            if np.all(q >= 0) and np.all(q < r) and not occ[tuple(q)]:
-                occ[tuple(q)] = True
-                pts[tuple(q)] = (q + rng.uniform(0.0, 1.0, 3)) * l - 1.0
-                axis = int(np.flatnonzero(steps[s])[0])
-                upper = q if steps[s][axis] > 0 else c
-                ori[tuple(upper) + (axis,)] = True
-                break
-    # flags are valid only between occupied cubes
-    ori &= occ[..., None] & lower_neighbour_occupied(occ)
-    # 3. flip faces between occupied neighbours
-    faces = np.argwhere(occ[..., None] & lower_neighbour_occupied(occ))  # (i, j, k, axis) rows
-    faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0], faces[:, 3]))]  # axis-major, as seeded before
-    if len(faces):
-        pick = faces[rng.choice(len(faces), size=int(round(flips * len(faces))), replace=False)]
-        ori[tuple(pick.T)] ^= True
-    # 4. jitter, clipped into the cube
-    occ_idx = np.argwhere(occ)
-    p = pts[occ] + rng.normal(0.0, jitter * l / np.sqrt(3.0), (len(occ_idx), 3))
-    lo = occ_idx * l - 1.0
-    pts[occ] = np.clip(p, lo + 1e-6 * l, lo + l - 1e-6 * l)
-    pts[~occ] = grid.cube_centers()[~occ]
-    return NerveGrid(r, occ, ori, pts, transform=grid.transform).validate()
 
 
 # ---------------------------------------------------------------------- scoring

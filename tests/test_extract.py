@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import nervecore
 from nervecore import PWL, extract_curves, refine
 from nervecore.fitting import corner_indices, fit_arc, fit_bspline, fit_circle, fit_line
+from nervecore.grid.corruption import corrupt
 
 from .strategies import circles, helices, polylines
 from .test_refine import L, R, graph, line_pts, random_graphs
@@ -158,9 +159,8 @@ def test_corners_of_a_zigzag():
 def test_gt_grid_round_trip_is_close(curves):
     grid = nervecore.encode(curves, resolution=R)
     g = refine(nervecore.to_pwl(grid), R, brep=False)
+    assume(g.num_edges > 0)  # (curves shorter than a cube can vanish in the refinement)
     cs = extract_curves(g, R)
-    if g.num_edges == 0:
-        return
     assert cs
     pred = np.concatenate([c.sample_spacing(0.25 * L) for c in cs])
     # every curve point is near a graph vertex, and every vertex near a curve: within a cube
@@ -171,6 +171,7 @@ def test_gt_grid_round_trip_is_close(curves):
 
 
 def _benchmark():
+    """benchmarks/postprocess.py as a module (the slow dev-set test runs the benchmark itself)."""
     import importlib.util
     from pathlib import Path
 
@@ -185,8 +186,7 @@ def _benchmark():
        st.sampled_from([16, 64]))
 @settings(max_examples=25)
 def test_corrupted_grids_never_break_the_pipeline(curves, seed, r):
-    grid = _benchmark().corrupt(nervecore.encode(curves, resolution=r), seed, drop=0.1, spurs=0.1, flips=0.1,
-                                jitter=0.5)
+    grid = corrupt(nervecore.encode(curves, resolution=r), seed, drop=0.1, spurs=0.1, flips=0.1, jitter=0.5)
     g = refine(nervecore.to_pwl(grid), r)
     for c in extract_curves(g, r):
         assert np.all(np.isfinite(c.sample(9)))

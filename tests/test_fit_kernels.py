@@ -7,14 +7,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from nervecore import PWL
 from nervecore.curves import Curve
 from nervecore.fitting import FIT_DEFAULTS, fit_bspline, path_pieces, piece_curve
-from nervecore.fitting.segmentation import _chain_fits, _turns
-from nervecore.fitting.primitives import _arc_fit, _circle_fit, _kasa, _line_fit, _line_ok, _line_ok_floats, _ok, _pca_frame
+from nervecore.fitting import arcs, circles
+from nervecore.fitting.arcs import arc_fit
+from nervecore.fitting.chain import ChainFits
+from nervecore.fitting.circles import centre_fit, circle_fit, kasa, pca_frame
+from nervecore.fitting.corners import turn_angles
+from nervecore.fitting.fit import ok
+from nervecore.fitting.lines import line_fit, line_ok
 
 from .test_refine import L, R, random_graphs
 
@@ -44,41 +49,42 @@ def chains(draw, min_n: int = 2, max_n: int = 80) -> np.ndarray:
 # ---------------------------------------------------------------------- line test
 @given(chains())
 def test_line_ok_is_the_line_fit_tolerance_check(p):
-    assert _line_ok(p, TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+    expected = ok(line_fit(p).residuals, TOL, MX)
+    for version in ("auto", "floats", "array"):
+        assert line_ok(p, TOL, MX, version=version) == expected, version
 
 
-@given(chains(max_n=30))
-def test_short_line_test_in_floats_agrees_with_the_array_code(p):
-    assert _line_ok_floats(p.tolist(), TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+def test_kernel_versions_are_checked():
+    p = np.stack([np.arange(5.0) * L, np.zeros(5), np.zeros(5)], axis=1)
+    for f in (lambda: line_ok(p, TOL, MX, version="fast"), lambda: arc_fit(p, version="fast"),
+              lambda: circle_fit(p, version="fast"), lambda: centre_fit(p, version="fast")):
+        with pytest.raises(ValueError, match="version"):
+            f()
 
 
-@given(chains(min_n=3, max_n=30), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
-def test_short_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
-    import nervecore.fitting.primitives as fitting
-
-    small = fitting._arc_fit_floats(p, *tols)
-    saved = fitting._SMALL_ARC
-    fitting._SMALL_ARC = 0  # force the array code
-    try:
-        ref = _arc_fit(p, *tols)
-    finally:
-        fitting._SMALL_ARC = saved
-    if small is fitting._NO_CHORD:
-        return
+@given(chains(min_n=3, max_n=60), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
+def test_arc_fit_in_floats_agrees_with_the_array_code(p, tols):
+    assume(not np.array_equal(p[0], p[-1]))  # a range back to its start always takes the array code
+    small = arc_fit(p, *tols, version="floats")
+    ref = arc_fit(p, *tols, version="array")
     assert (small is None) == (ref is None)
     if ref is not None:
-        assert small[0] == ref[0]
+        assert small.kind == ref.kind
         for k in ("center", "normal", "x_axis", "radius", "angles"):
-            np.testing.assert_allclose(np.asarray(small[1][k], float), np.asarray(ref[1][k], float), atol=1e-9)
-        np.testing.assert_allclose(small[2], ref[2], atol=1e-12)
+            np.testing.assert_allclose(np.asarray(small.params[k], float), np.asarray(ref.params[k], float), atol=1e-9)
+        np.testing.assert_allclose(small.residuals, ref.residuals, atol=1e-12)
+    auto, want = arc_fit(p, *tols), (small if len(p) <= arcs.SMALL_ARC else ref)
+    assert (auto is None) == (want is None)
+    if auto is not None:
+        np.testing.assert_array_equal(auto.residuals, want.residuals)
 
 
 def _reference_chord_plane(P, e1):
     """The plane through the chord from the offsets across it, vertex by vertex (the
-    formulation :func:`nervecore.fitting.primitives._chord_plane` takes from the scatter matrix)."""
-    from nervecore.fitting.primitives import _perp_basis_floats
+    formulation :func:`nervecore.fitting.kernels.chord_plane` takes from the scatter matrix)."""
+    from nervecore.fitting.kernels import perp_basis_floats
 
-    u2, u3 = (np.array(u) for u in _perp_basis_floats(e1))
+    u2, u3 = (np.array(u) for u in perp_basis_floats(e1))
     y2, y3 = P @ u2, P @ u3
     phi = 0.5 * np.arctan2(2.0 * y2 @ y3, y2 @ y2 - y3 @ y3)
     m = np.cos(phi) * u2 + np.sin(phi) * u3
@@ -87,18 +93,16 @@ def _reference_chord_plane(P, e1):
 
 @given(chains(min_n=3, max_n=80))
 def test_chord_plane_matches_the_per_vertex_formulation(p):
-    from nervecore.fitting.primitives import _chord_plane
+    from nervecore.fitting.kernels import chord_plane
 
     P = p - p[0]
     L = float(np.linalg.norm(P[-1]))
-    if not L > 1e-6 * max(1e-300, float(np.abs(P).max())):
-        return
+    assume(L > 1e-6 * max(1e-300, float(np.abs(P).max())))
     e1 = tuple((P[-1] / L).tolist())
     y = P - np.outer(P @ np.array(e1), e1)
     s = np.linalg.svd(y, compute_uv=False)
-    if not (s[0] > 1e-6 * L and s[0] - s[1] > 1e-3 * s[0]):
-        return  # the plane is not well defined (collinear, or no dominant direction)
-    m, n = _chord_plane(P, e1)
+    assume(s[0] > 1e-6 * L and s[0] - s[1] > 1e-3 * s[0])  # else the plane is not well defined
+    m, n = chord_plane(P, e1)
     rm, rn = _reference_chord_plane(P, e1)
     tol = 1e-9 * (1.0 + s[0] / (s[0] - s[1]))
     np.testing.assert_allclose(m, rm, atol=tol)
@@ -107,7 +111,7 @@ def test_chord_plane_matches_the_per_vertex_formulation(p):
 
 @given(chains(min_n=29, max_n=120))
 def test_long_line_test_with_its_sampled_early_exit_is_the_line_fit_check(p):
-    assert _line_ok(p, TOL, MX) == _ok(_line_fit(p)[2], TOL, MX)
+    assert line_ok(p, TOL, MX) == ok(line_fit(p).residuals, TOL, MX)
 
 
 # ---------------------------------------------------------------------- PCA frame, Kasa
@@ -125,7 +129,7 @@ def test_pca_frame_is_orthonormal_with_the_normal_of_least_spread(seed, n, kind)
     rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     Q = q @ rot.T
     Q -= Q.mean(axis=0)
-    F = _pca_frame(Q)
+    F = pca_frame(Q)
     assert np.all(np.isfinite(F))
     np.testing.assert_allclose(F.T @ F, np.eye(3), atol=1e-9)
     w, vec = np.linalg.eigh(Q.T @ Q)
@@ -136,20 +140,20 @@ def test_pca_frame_is_orthonormal_with_the_normal_of_least_spread(seed, n, kind)
 @given(st.floats(-5, 5), st.floats(-5, 5), st.floats(0.01, 10), st.integers(3, 50), st.floats(0.2, 6.2))
 def test_kasa_recovers_an_exact_circle(cx, cy, r, n, span):
     t = np.linspace(0, span, n)
-    got = _kasa(cx + r * np.cos(t), cy + r * np.sin(t))
+    got = kasa(cx + r * np.cos(t), cy + r * np.sin(t))
     assert got is not None
     assert got[0] == pytest.approx(cx, abs=1e-6 * (r + 1)) and got[1] == pytest.approx(cy, abs=1e-6 * (r + 1))
     assert np.sqrt(got[2]) == pytest.approx(r, rel=1e-6)
 
 
 def test_kasa_of_degenerate_points_is_none_or_finite():
-    assert _kasa(np.zeros(5), np.zeros(5)) is None  # all one point: singular
-    got = _kasa(np.linspace(0, 1, 5), np.zeros(5))  # collinear: singular or a huge circle
+    assert kasa(np.zeros(5), np.zeros(5)) is None  # all one point: singular
+    got = kasa(np.linspace(0, 1, 5), np.zeros(5))  # collinear: singular or a huge circle
     assert got is None or all(np.isfinite(got[:2])) or not np.isfinite(got[2])
 
 
 def _reference_circle_fit(pts):
-    """The loop circle of primitive_fits._circle_fit with numpy's eigh and solve (the former code)."""
+    """The loop circle of circles.circle_fit with numpy's eigh and solve (the former code)."""
     q = pts[:-1]
     c0 = q.mean(axis=0)
     Q = q - c0
@@ -170,36 +174,45 @@ def test_circle_fit_matches_the_eigh_and_solve_formulation(seed, n, r, noise):
     p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
          + rng.normal(0, noise * L, (n, 3)))
     p = np.concatenate([p, p[:1]])
-    f = _circle_fit(p)
-    assert f is not None and f[0] == "circle"
     centre, radius = _reference_circle_fit(p)
-    np.testing.assert_allclose(f[1]["center"], centre, atol=1e-9)
-    assert f[1]["radius"] == pytest.approx(radius, rel=1e-9)
+    for version in ("auto", "floats", "array"):
+        f = circle_fit(p, version=version)
+        assert f is not None and f.kind == "circle"
+        np.testing.assert_allclose(f.params["center"], centre, atol=1e-9)
+        assert f.params["radius"] == pytest.approx(radius, rel=1e-9)
 
 
 # ---------------------------------------------------------------------- chain memo + search
 @given(chains(min_n=3), st.data())
 @settings(max_examples=40)
 def test_chain_fits_answer_as_the_single_tests(p, data):
-    o = dict(FIT_DEFAULTS)
-    fits = _chain_fits(p, o, L)
+    fits = ChainFits(p, TOL, MX, FIT_DEFAULTS["flat_turn"])
+    asked = []
     for _ in range(10):
         a = data.draw(st.integers(0, len(p) - 2))
         b = data.draw(st.integers(a + 1, len(p) - 1))
-        assert fits.line(a, b) == _line_ok(p[a : b + 1], TOL, MX)
-        assert fits.arc(a, b) == (_arc_fit(p[a : b + 1], TOL, MX) is not None)
-        assert fits.line(a, b) == fits.line(a, b)  # memoised: same answer again
+        line, arc = line_ok(p[a : b + 1], TOL, MX), arc_fit(p[a : b + 1], TOL, MX)
+        assert fits.line(a, b) == line
+        assert fits.arc(a, b) == (arc is not None)
+        if arc is not None:
+            got = fits.fit(a, b)
+            assert got.kind == arc.kind and type(got.params["center"]) is np.ndarray
+            np.testing.assert_array_equal(got.residuals, arc.residuals)
+        asked.append((a, b, line, arc is not None))
+    # memoised: the answers come back without looking at the points again
+    fits.pts = fits._rows = None
+    for a, b, line, arc in asked:
+        assert fits.line(a, b) == line and fits.arc(a, b) == arc
 
 
 @given(chains(min_n=4), st.sampled_from(["line", "arc"]), st.data())
 @settings(max_examples=60)
 def test_longest_ends_where_the_next_vertex_fails(p, kind, data):
-    fits = _chain_fits(p, dict(FIT_DEFAULTS), L)
+    fits = ChainFits(p, TOL, MX, FIT_DEFAULTS["flat_turn"])
     n = len(p)
     s = data.draw(st.integers(0, n - 3))
     lo = min(s + (1 if kind == "line" else 2), n - 1)
-    if not (lo == n - 1 or fits.ok(kind, s, lo)):
-        return  # the search assumes s..lo passes
+    assume(lo == n - 1 or fits.ok(kind, s, lo))  # the search assumes s..lo passes
     e = fits.longest(kind, s, lo, data.draw(st.integers(1, 8)))
     assert lo <= e <= n - 1
     assert e == lo or fits.ok(kind, s, e)
@@ -300,15 +313,14 @@ def test_turns_match_the_reference(p, closed):
     if closed:
         p = np.concatenate([p, p[:1]])
     # degrees; arccos near 1 turns a rounding difference of 1e-16 in the cosine into ~1e-6
-    np.testing.assert_allclose(_turns(p, closed, 2 * L)[0], _reference_turns(p, closed, 2 * L), atol=1e-4)
+    np.testing.assert_allclose(turn_angles(p, closed, 2 * L)[0], _reference_turns(p, closed, 2 * L), atol=1e-4)
 
 
 @given(chains(min_n=5, max_n=120))
 @settings(max_examples=30)
 def test_bspline_knots_are_the_parameter_quantiles(p):
     c = fit_bspline(p, degree=2)
-    if c.kind != "bspline":
-        return
+    assume(c.kind == "bspline")  # (too few distinct vertices give the fallback line)
     k, t = c.params["degree"], c.params["knots"]
     inner = t[k + 1 : len(t) - k - 1]
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
@@ -321,29 +333,22 @@ def test_bspline_knots_are_the_parameter_quantiles(p):
 @given(st.integers(0, 2**31), st.integers(3, 32), st.floats(0.02, 0.8), st.floats(0.5, 6.3),
        st.sampled_from([0.0, 0.1, 0.3]))
 def test_small_circle_and_centre_fits_in_floats_agree_with_the_array_code(seed, n, r, span, noise):
-    import nervecore.fitting.primitives as fitting
-
     rng = np.random.default_rng(seed)
     t = np.linspace(0, span, n, endpoint=span > 6.2)
     rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
          + rng.normal(0, noise * L, (n, 3)))
     loop = np.concatenate([p, p[:1]])
-    small_c, small_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
-    saved = fitting._SMALL_CIRCLE, fitting._SMALL_LOOP
-    fitting._SMALL_CIRCLE = fitting._SMALL_LOOP = 0  # force the array code
-    try:
-        ref_c, ref_m = fitting._circle_fit(loop), fitting._centre_2d_fit(p)
-    finally:
-        fitting._SMALL_CIRCLE, fitting._SMALL_LOOP = saved
+    small_c, small_m = circle_fit(loop, version="floats"), centre_fit(p, version="floats")
+    ref_c, ref_m = circle_fit(loop, version="array"), centre_fit(p, version="array")
     assert (small_m is None) == (ref_m is None)
     if ref_m is not None:
         np.testing.assert_allclose(small_m, ref_m, atol=1e-9 * (1 + np.abs(ref_m).max()))
     assert (small_c is None) == (ref_c is None)
     if ref_c is not None:
         for k in ("center", "normal", "x_axis", "radius"):
-            np.testing.assert_allclose(np.asarray(small_c[1][k], float), np.asarray(ref_c[1][k], float), atol=1e-9)
-        np.testing.assert_allclose(small_c[2], ref_c[2], atol=1e-9)
+            np.testing.assert_allclose(np.asarray(small_c.params[k], float), np.asarray(ref_c.params[k], float), atol=1e-9)
+        np.testing.assert_allclose(small_c.residuals, ref_c.residuals, atol=1e-9)
 
 
 def test_arc_fit_of_a_loop_back_to_its_start_is_a_circle_through_it():
@@ -351,11 +356,11 @@ def test_arc_fit_of_a_loop_back_to_its_start_is_a_circle_through_it():
     p = np.stack([0.3 + 0.2 * np.cos(t), 0.1 + 0.2 * np.sin(t), np.full(25, 0.05)], axis=1)
     p[-1] = p[0]
     for sub in (p, p[::2]):  # long (array code) and short
-        f = _arc_fit(np.concatenate([sub[:-1], p[:1]]) if len(sub) < len(p) else sub, TOL, MX)
-        assert f is not None and f[0] == "circle"
-        assert f[1]["radius"] == pytest.approx(0.2, rel=1e-6)
-        np.testing.assert_allclose(f[1]["center"], [0.3, 0.1, 0.05], atol=1e-6)
-        np.testing.assert_allclose(f[1]["center"] + 0.2 * f[1]["x_axis"], p[0], atol=1e-6)
+        f = arc_fit(np.concatenate([sub[:-1], p[:1]]) if len(sub) < len(p) else sub, TOL, MX)
+        assert f is not None and f.kind == "circle"
+        assert f.params["radius"] == pytest.approx(0.2, rel=1e-6)
+        np.testing.assert_allclose(f.params["center"], [0.3, 0.1, 0.05], atol=1e-6)
+        np.testing.assert_allclose(f.params["center"] + 0.2 * f.params["x_axis"], p[0], atol=1e-6)
 
 
 @st.composite
@@ -394,58 +399,49 @@ def test_neighbouring_lines_exit_changes_no_result(pts, closed):
         full = path_pieces(pts, closed, R)
     finally:
         fitting._neighbouring_lines = saved
-    assert [f[0] for f, _ in fast] == [f[0] for f, _ in full]
+    assert [f.kind for f, _ in fast] == [f.kind for f, _ in full]
     for (fa, sa), (fb, sb) in zip(fast, full):
         assert np.array_equal(sa, sb)
-        for key in fa[1]:
-            assert np.allclose(np.asarray(fa[1][key], dtype=float), np.asarray(fb[1][key], dtype=float))
+        for key in fa.params:
+            assert np.allclose(np.asarray(fa.params[key], dtype=float), np.asarray(fb.params[key], dtype=float))
 
 
 # ---------------------------------------------------------------------- fast paths of the fits
 @given(chains(min_n=2, max_n=120), st.sampled_from([1.0, 1e-150, 1e150, 1e-300]))
 def test_size_bound_is_at_least_the_largest_coordinate_or_zero(p, scale):
-    from nervecore.fitting.primitives import _scatter, _size_bound
+    from nervecore.fitting.kernels import scatter, size_bound
 
     P = (p - p[0]) * scale
-    bound = _size_bound(_scatter(P))
+    bound = size_bound(scatter(P))
     assert bound == 0.0 or bound >= float(np.abs(P).max())
 
 
 @given(chains(min_n=3, max_n=40), st.sampled_from([(TOL, MX), (np.inf, np.inf)]))
 def test_arc_fit_without_arrays_is_the_arc_fit_with_them(p, tols):
-    from nervecore.fitting.primitives import _with_arrays
-
-    full, light = _arc_fit(p, *tols), _arc_fit(p, *tols, arrays=False)
+    full, light = arc_fit(p, *tols), arc_fit(p, *tols, arrays=False)
     assert (full is None) == (light is None)
     if full is not None:
-        got = _with_arrays(light)
-        assert got[0] == full[0]
-        for k, v in full[1].items():
-            assert type(got[1][k]) is type(v)
-            np.testing.assert_array_equal(np.asarray(got[1][k]), np.asarray(v))
-        np.testing.assert_array_equal(got[2], full[2])
+        got = arcs.with_arrays(light)
+        assert got.kind == full.kind
+        for k, v in full.params.items():
+            assert type(got.params[k]) is type(v)
+            np.testing.assert_array_equal(np.asarray(got.params[k]), np.asarray(v))
+        np.testing.assert_array_equal(got.residuals, full.residuals)
 
 
 @given(st.integers(0, 2**31), st.integers(3, 30), st.sampled_from([0.0, 0.1, 0.3]))
 def test_plane_circle_in_floats_and_with_array_products_agree(seed, n, noise):
-    import nervecore.fitting.primitives as fitting
-
     rng = np.random.default_rng(seed)
     t = np.linspace(0, rng.uniform(0.5, 6.3), n)
     rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     r = rng.uniform(0.02, 0.8)
     p = (np.stack([r * np.cos(t), r * np.sin(t), np.zeros(n)], axis=1) @ rot.T + rng.uniform(-0.5, 0.5, 3)
          + rng.normal(0, noise * L, (n, 3)))
-    saved = fitting._TINY_PLANE
-    try:
-        fitting._TINY_PLANE = 10**9
-        slow = fitting._plane_circle_floats(p)
-        fitting._TINY_PLANE = 0
-        fast = fitting._plane_circle_floats(p)
-    finally:
-        fitting._TINY_PLANE = saved
-    if slow is None or slow is fitting._FALLBACK or fast is None or fast is fitting._FALLBACK:
-        assert (slow is None, slow is fitting._FALLBACK) == (fast is None, fast is fitting._FALLBACK)
+    slow = circles.plane_circle_floats(p, products="loops")
+    fast = circles.plane_circle_floats(p, products="arrays")
+    fallback = circles.FALLBACK
+    if slow is None or slow is fallback or fast is None or fast is fallback:
+        assert (slow is None, slow is fallback) == (fast is None, fast is fallback)
         return
     np.testing.assert_allclose(fast[0], slow[0], atol=1e-12)
     np.testing.assert_allclose(np.array(fast[1]), np.array(slow[1]), atol=1e-9)

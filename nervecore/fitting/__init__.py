@@ -3,29 +3,28 @@
     PWL --extract_curves--> [Curve]
 
 - :func:`extract_curves` (``extraction``): paths, junction meeting points (``meeting_points``),
-  segmentation and fits of each path, merging of pieces through junctions;
-- :func:`fit_path` and the one-piece fits :func:`fit_line`, :func:`fit_arc`,
-  :func:`fit_circle`, :func:`fit_bspline` (``segmentation``, on the kernels of ``primitives``
-  and the memoised chain tests of ``chain``).
+  segmentation of each path (``segmentation``, on the memoised chain tests of ``chain``),
+  merging of pieces through junctions; options as :class:`FitOptions` (``options``);
+- one fit per concept, each a named :class:`Fit` (``fit``): the line (``lines``), the arc
+  (``arcs``), the circle (``circles``), B-splines (``bspline``), and as curves the public
+  :func:`fit_line`, :func:`fit_arc`, :func:`fit_circle` (``primitives``), :func:`fit_bspline`;
+  sharp corners (``corners``). Where a fast kernel exists, ``version=`` picks it.
 """
 
+from .bspline import fit_bspline, spline_stays_near
+from .corners import corner_indices
 from .extraction import extract_curves
+from .fit import Fit, Piece
 from .meeting_points import junction_points
-from .segmentation import (
-    FIT_DEFAULTS,
-    corner_indices,
-    fit_arc,
-    fit_bspline,
-    fit_circle,
-    fit_line,
-    fit_path,
-    path_pieces,
-    piece_curve,
-    spline_stays_near,
-)
+from .options import FIT_DEFAULTS, FitOptions
+from .primitives import fit_arc, fit_circle, fit_line
+from .segmentation import fit_path, path_pieces, piece_curve
 
 __all__ = [
     "FIT_DEFAULTS",
+    "Fit",
+    "FitOptions",
+    "Piece",
     "corner_indices",
     "extract_curves",
     "fit_arc",

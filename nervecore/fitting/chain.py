@@ -11,11 +11,13 @@ chains of a CAD part it costs more than the single tests it replaces.)
 from __future__ import annotations
 
 import math
-from typing import Callable, Dict, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from .primitives import flat_arc
+from .arcs import arc_fit, flat_arc, with_arrays
+from .fit import Fit
+from .lines import SMALL_LINE, line_ok_array, line_ok_floats, line_samples
 
 __all__ = ["ChainFits"]
 
@@ -25,21 +27,23 @@ _UNTESTED = object()  # a range the arc memo has no answer for yet
 class ChainFits:
     """Line / arc tests on the ranges [a, b] of one chain's vertices ``pts``, each computed once.
 
-    ``single_line(points) -> bool`` and ``single_arc(points) -> fit or None`` are the
-    one-range tests (a fit is ``nervecore.fitting.primitives``' (kind, params, residuals) of an "arc" or
-    a "circle" back to the range's start; it is kept, so accepted pieces are not refitted);
-    ``mx`` and ``flat_turn_deg`` define the flat-arc rule of :func:`nervecore.fitting.segmentation._prim`.
+    The tests are :func:`nervecore.fitting.lines.line_ok` and
+    :func:`nervecore.fitting.arcs.arc_fit` with tolerances ``tol`` (RMS) and ``mx`` (every
+    vertex); the line test reads a list copy of the chain's points (the same floats as the
+    ranges' own ``tolist``: the same answers, without a slice to convert per test; a chain
+    takes hundreds), and the arc fits are kept (accepted pieces are not refitted) with their
+    3-vectors as float tuples inside the memo, handed out as arrays by :meth:`fit`.
+    ``flat_turn_deg`` and ``mx`` define the flat-arc rule of
+    :func:`nervecore.fitting.primitives.prim`.
     """
 
-    def __init__(self, pts: np.ndarray, mx: float, flat_turn_deg: float,
-                 single_line: Callable[[np.ndarray], bool],
-                 single_arc: Callable[[np.ndarray], Optional[tuple]]) -> None:
+    def __init__(self, pts: np.ndarray, tol: float, mx: float, flat_turn_deg: float) -> None:
         self.pts, self.n = pts, len(pts)
-        self.mx = mx
+        self.tol, self.mx = tol, mx
         self.flat_turn = math.radians(flat_turn_deg)
-        self._single_line, self._single_arc = single_line, single_arc
+        self._rows: List[List[float]] = pts.tolist()
         self._line: Dict[Tuple[int, int], bool] = {}
-        self._arc: Dict[Tuple[int, int], Optional[tuple]] = {}
+        self._arc: Dict[Tuple[int, int], Optional[Fit]] = {}
         #: other per-chain results, keyed by what they depend on (e.g. a circle's centre)
         self.memo: Dict[tuple, object] = {}
 
@@ -58,19 +62,30 @@ class ChainFits:
         return got
 
     def _test_line(self, a: int, b: int) -> bool:
-        """The single line test of pts[a..b] (a hook for subclasses with a faster one)."""
-        return bool(self._single_line(self.pts[a : b + 1]))
+        """``line_ok(pts[a..b], tol, mx)`` (version "auto"), from the rows."""
+        rows, n = self._rows, b - a + 1
+        if n <= SMALL_LINE:
+            return line_ok_floats(rows[a : b + 1], self.tol, self.mx)
+        if not line_ok_floats([rows[i] for i in line_samples(a, n)], np.inf, self.mx):
+            return False
+        return line_ok_array(self.pts[a : b + 1], self.tol, self.mx)
 
-    def arc_fit(self, a: int, b: int) -> Optional[tuple]:
-        """The arc (or circle) fit of pts[a..b] through both ends, or None when it misses."""
+    def arc_fit(self, a: int, b: int) -> Optional[Fit]:
+        """The arc (or circle) fit of pts[a..b] through both ends, or None when it misses
+        (its 3-vectors may be float tuples: see :meth:`fit`)."""
         key = (a, b)
         fit = self._arc.get(key, _UNTESTED)
         if fit is _UNTESTED:
-            fit = self._single_arc(self.pts[a : b + 1]) if b - a >= 2 else None
-            if fit is not None and fit[0] == "arc" and self._flat(fit[1]) is False:
+            fit = arc_fit(self.pts[a : b + 1], self.tol, self.mx, arrays=False) if b - a >= 2 else None
+            if fit is not None and fit.kind == "arc" and self._flat(fit.params) is False:
                 fit = None  # too flat for an arc, bowing too far for a line
             self._arc[key] = fit
         return fit
+
+    def fit(self, a: int, b: int) -> Optional[Fit]:
+        """:meth:`arc_fit` with array parameters."""
+        fit = self.arc_fit(a, b)
+        return None if fit is None else with_arrays(fit)
 
     def arc(self, a: int, b: int) -> bool:
         """Do pts[a..b] fit an arc through pts[a] and pts[b] (or a circle back to pts[a])?"""
@@ -80,20 +95,20 @@ class ChainFits:
         return self.line(a, b) if kind == "line" else self.arc(a, b)
 
     def prim_kind(self, a: int, b: int) -> Optional[str]:
-        """The kind :func:`nervecore.fitting.segmentation._prim` picks for pts[a..b]: "line", "arc",
-        "circle" or None; a flat arc (turning less than flat_turn, bowing less than mx)
-        counts as a line."""
+        """The kind :func:`nervecore.fitting.primitives.prim` picks for pts[a..b]: "line",
+        "arc", "circle" or None; a flat arc (turning less than flat_turn, bowing less than
+        mx) counts as a line."""
         if self.line(a, b):
             return "line"
         fit = self.arc_fit(a, b)
         if fit is None:
             return None
-        if fit[0] != "arc":
-            return fit[0]
-        return "line" if self._flat(fit[1]) else "arc"
+        if fit.kind != "arc":
+            return fit.kind
+        return "line" if self._flat(fit.params) else "arc"
 
     def _flat(self, params: dict) -> Optional[bool]:
-        """:func:`nervecore.fitting.primitives.flat_arc` with this chain's mx and flat_turn."""
+        """:func:`nervecore.fitting.arcs.flat_arc` with this chain's mx and flat_turn."""
         return flat_arc(params, self.mx, self.flat_turn)
 
     def longest(self, kind: str, s: int, lo: int, step: int = 1) -> int:
@@ -168,9 +183,9 @@ class ChainFits:
                     return good + i
             return good + len(q)
         fit = self.arc_fit(s, good)
-        if fit is None or fit[0] != "arc":
+        if fit is None or fit.kind != "arc":
             return (good + bad) // 2
-        p = fit[1]
+        p = fit.params
         cx, cy, cz = np.asarray(p["center"], dtype=np.float64).tolist()
         nx, ny, nz = np.asarray(p["normal"], dtype=np.float64).tolist()
         radius = float(p["radius"])

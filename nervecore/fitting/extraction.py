@@ -19,23 +19,27 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from ..curves import Curve
-from .segmentation import FIT_DEFAULTS, Piece, _end_tangents, _path_pieces, _prim, piece_curve
-from .meeting_points import junction_points_flat
-from .primitives import _arc_fit, _cross_floats, _dot3, _floats3
 from ..grid import PWL
+from .arcs import arc_fit
+from .fit import Fit, Piece
+from .kernels import cross_floats, dot3, floats3
+from .meeting_points import junction_points_flat
+from .options import FitOptions
+from .primitives import prim
+from .segmentation import end_tangents, piece_curve, pieces_of_path
 
 __all__ = ["extract_curves"]
 
 
-def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: float) -> List[Piece]:
+def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: FitOptions) -> List[Piece]:
     """Merge pairs of line/arc pieces meeting at a junction when they continue each other.
 
     ``ends[i] = [va, vb]``: the graph vertex at each end of piece i, or -1 (a split point
     inside a path, never merged across). Every merge replaces two pieces by one, so there are
     fewer merges than pieces and the loop terminates.
     """
-    tol, mx = o["fit_tol"] * l, o["fit_max"] * l
-    cos_lim = np.cos(np.radians(o["corner_angle"]))
+    tol, mx = o.fit_tol_len, o.fit_max_len
+    cos_lim = np.cos(np.radians(o.corner_angle))
     alive = [True] * len(pieces)
     at: Dict[int, List[Tuple[int, int]]] = {}
     for i, (va, vb) in enumerate(ends):
@@ -45,7 +49,7 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
             at.setdefault(vb, []).append((i, 1))
 
     def oriented(i: int, side: int, to_junction: bool) -> np.ndarray:
-        pts = pieces[i][1]
+        pts = pieces[i].points
         at_start = side == 0
         # side 0: the piece starts at the junction. Orient it to end there (to_junction) or
         # to start there.
@@ -56,26 +60,26 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
     through: Dict[int, List[int]] = {}  # junction -> pieces merged across it
     for j in list(at.keys()):
         while True:  # each pass merges two pieces or drops a pair: terminates
-            cand = [(i, s) for i, s in at[j] if alive[i] and pieces[i][0][0] in ("line", "arc")]
+            cand = [(i, s) for i, s in at[j] if alive[i] and pieces[i].fit.kind in ("line", "arc")]
             best: Optional[Tuple[float, int, int, int, int]] = None
             for key in cand:  # each piece end's direction is computed once
                 if key not in dirs:
                     # exact tangent of the fitted line / arc, pointing away from the junction
-                    t0, t1 = _end_tangents(pieces[key[0]][0])
+                    t0, t1 = end_tangents(pieces[key[0]].fit)
                     dirs[key] = t0 if key[1] == 0 else (-t1[0], -t1[1], -t1[2])
             for x in range(len(cand)):
                 for y in range(x + 1, len(cand)):
                     (i, si), (k, sk) = cand[x], cand[y]
                     if i == k:
                         continue
-                    c = -_dot3(dirs[cand[x]], dirs[cand[y]])  # cos of the turn through j
+                    c = -dot3(dirs[cand[x]], dirs[cand[y]])  # cos of the turn through j
                     if c >= cos_lim and (best is None or c > best[0]):
                         best = (c, i, si, k, sk)
             if best is None:
                 break
             _, i, si, k, sk = best
             union = np.concatenate([oriented(i, si, True), oriented(k, sk, False)[1:]])
-            f = _prim(union, tol, mx, o["flat_turn"])
+            f = prim(union, tol, mx, o.flat_turn)
             if f is None:
                 # Not one primitive: stop considering this pair (mark by removing the ends).
                 at[j] = [e for e in at[j] if e not in ((i, si), (k, sk))]
@@ -83,7 +87,7 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
             va = ends[i][1 - si]
             vb = ends[k][1 - sk]
             alive[i] = alive[k] = False
-            pieces.append((f, union))
+            pieces.append(Piece(f, union))
             ends.append([va, vb])
             alive.append(True)
             new = len(pieces) - 1
@@ -102,25 +106,25 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: dict, l: 
 def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
     """The point of a line or arc fit nearest to p (None for other kinds). Python floats:
     a part has hundreds of these 3-vector problems."""
-    kind, q, _ = fit
-    px, py, pz = _floats3(p)
+    kind, q = fit.kind, fit.params
+    px, py, pz = floats3(p)
     if kind == "line":
-        ax, ay, az = _floats3(q["start"])
-        bx, by, bz = _floats3(q["end"])
+        ax, ay, az = floats3(q["start"])
+        bx, by, bz = floats3(q["end"])
         dx, dy, dz = bx - ax, by - ay, bz - az
         den = dx * dx + dy * dy + dz * dz
         t = 0.0 if den == 0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / den))
         return np.array([ax + t * dx, ay + t * dy, az + t * dz])
     if kind == "arc":
-        c = _floats3(q["center"])
-        n = _floats3(q["normal"])
-        x = _floats3(q["x_axis"])
+        c = floats3(q["center"])
+        n = floats3(q["normal"])
+        x = floats3(q["x_axis"])
         r = float(q["radius"])
-        y = _cross_floats(n, x)
+        y = cross_floats(n, x)
         w = (px - c[0], py - c[1], pz - c[2])
         t1 = float(q["angles"][1])
         sgn, span = (1.0 if t1 >= 0 else -1.0), abs(t1)
-        phi = (sgn * math.atan2(_dot3(w, y), _dot3(w, x))) % (2 * math.pi)  # along the arc's direction
+        phi = (sgn * math.atan2(dot3(w, y), dot3(w, x))) % (2 * math.pi)  # along the arc's direction
         if phi <= span:
             th = sgn * phi
         else:  # beyond the arc: its nearer end
@@ -155,7 +159,7 @@ def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, 
                 continue
             fit, sup = pieces[i]
             end = sup[0] if side == 0 else sup[-1]
-            pnt = _closest_on(pieces[t][0], end)
+            pnt = _closest_on(pieces[t].fit, end)
             if pnt is None or not np.all(np.isfinite(pnt)):
                 continue
             sup = sup.copy()
@@ -163,18 +167,18 @@ def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, 
                 sup[0] = pnt
             else:
                 sup[-1] = pnt
-            if fit[0] == "line":  # the chord of the new ends (residuals are not needed any more)
-                pieces[i] = (("line", {"start": sup[0], "end": sup[-1]}, fit[2]), sup)
-            elif fit[0] == "arc":
-                f = _arc_fit(sup)
+            if fit.kind == "line":  # the chord of the new ends (residuals are not needed any more)
+                pieces[i] = Piece(Fit("line", {"start": sup[0], "end": sup[-1]}, fit.residuals), sup)
+            elif fit.kind == "arc":
+                f = arc_fit(sup)
                 if f is not None:
-                    pieces[i] = (f, sup)
-            elif fit[0] == "bspline":
-                q = dict(fit[1])
+                    pieces[i] = Piece(f, sup)
+            elif fit.kind == "bspline":
+                q = dict(fit.params)
                 c = np.array(q["control_points"], dtype=np.float64)
                 c[0 if side == 0 else -1] = pnt  # clamped ends: the end control point is the end
                 q["control_points"] = c
-                pieces[i] = ((fit[0], q, fit[2]), sup)
+                pieces[i] = Piece(fit._replace(params=q), sup)
 
 
 def _line_paths(v: np.ndarray, idx: np.ndarray, starts: np.ndarray, lens: np.ndarray, tol: float,
@@ -211,11 +215,7 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     merge = bool(options.pop("merge_junctions", True))
-    unknown = set(options) - set(FIT_DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown extract option(s): {sorted(unknown)}; known: {sorted(FIT_DEFAULTS)}")
-    o = {**FIT_DEFAULTS, **options}
-    r = int(resolution)
+    o = FitOptions.build(int(resolution), options)
     deg = pwl.degrees()
     pieces: List[Piece] = []
     ends: List[List[int]] = []
@@ -224,23 +224,23 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     idx = np.concatenate(paths) if paths else np.zeros(0, dtype=np.int64)
     starts = np.cumsum(lens) - lens
     v = pwl.vertices
-    if o["split"] and paths:  # fit to junctions moved where their curves meet
-        v = junction_points_flat(v, deg, idx, starts, lens, 2.0 / r)
-    is_line = _line_paths(v, idx, starts, lens, o["fit_tol"] * 2.0 / r, o["fit_max"] * 2.0 / r)
+    if o.split and paths:  # fit to junctions moved where their curves meet
+        v = junction_points_flat(v, deg, idx, starts, lens, o.l)
+    is_line = _line_paths(v, idx, starts, lens, o.fit_tol_len, o.fit_max_len)
     for path, line in zip(paths, is_line.tolist()):
         closed = len(path) > 2 and path[0] == path[-1] and deg[path[0]] == 2
         if len(path) <= 3 and path[0] == path[-1] and not closed:
             continue  # a self-loop or a doubled edge back to its junction: no curve
         pts = v[path]
         if line:  # most paths: one line, found for all paths at once below
-            got = [(("line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))), pts)]
+            got = [Piece(Fit("line", {"start": pts[0], "end": pts[-1]}, np.zeros(len(pts))), pts)]
         else:
-            got = _path_pieces(pts, closed, r, o)
+            got = pieces_of_path(pts, closed, o)
         for n, p in enumerate(got):
             va = int(path[0]) if n == 0 and not closed and deg[path[0]] > 2 else -1
             vb = int(path[-1]) if n == len(got) - 1 and not closed and deg[path[-1]] > 2 else -1
             pieces.append(p)
             ends.append([va, vb])
-    if merge and o["split"]:
-        pieces = _merge_at_junctions(pieces, ends, o, 2.0 / r)
+    if merge and o.split:
+        pieces = _merge_at_junctions(pieces, ends, o)
     return [piece_curve(p) for p in pieces]
