@@ -78,7 +78,7 @@ _BUILTIN_BACKENDS: Dict[str, tuple] = {
     "numpy": ("nervecore.numpy_backend:NumpyModel", "", "numpy"),  # prediction only, no framework
 }
 
-# The packaged default weights live here (one file per resolution); none are shipped yet.
+# The packaged default weights live here, one file per resolution (default-r32.npz ships with the package).
 _WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
 
