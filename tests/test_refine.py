@@ -333,7 +333,7 @@ def test_junction_short_cycle_prefilter_matches_the_edge_test():
     assert seen == {True, False}
 
 
-def test_adding_edges_to_a_tracked_graph_matches_simple_edges():
+def test_adding_edges_to_a_simple_graph_matches_simple_edges():
     rng = np.random.default_rng(8)
     for _ in range(300):
         g = _random_simple_graph(rng, int(rng.integers(2, 30)))

@@ -30,7 +30,7 @@ FIT_DEFAULTS = {
     "smooth_angle": 22.5,
     # An arc turning by less than this is a line if it bows from its chord by less than
     # fit_max (learned grids bend long straight edges by ~half a cube, i.e. turns of a few
-    # degrees: 4 degrees over 28 cubes), else no primitive (see _prim); real fillets and
+    # degrees: 4 degrees over 28 cubes), else no primitive (see primitives.prim); real fillets and
     # arcs turn far more.
     "flat_turn": 20.0,
     "degree": 2,  # B-spline degree (the paper's "order 3")
