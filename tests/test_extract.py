@@ -200,6 +200,21 @@ def test_extract_never_raises_on_random_graphs(g, r):
             assert np.all(np.isfinite(c.sample(7)))
 
 
+def test_fit_options_hold_lengths_in_grid_units():
+    import dataclasses
+
+    from nervecore.fitting import FIT_DEFAULTS, FitOptions
+
+    o = FitOptions.build(32, {"fit_tol": 0.5})
+    assert o.fit_tol_len == 0.5 * 2.0 / 32 and o.fit_max_len == FIT_DEFAULTS["fit_max"] * 2.0 / 32
+    assert o.corner_window_len == FIT_DEFAULTS["corner_window"] * 2.0 / 32 and o.l == 2.0 / 32
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.l = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match="unknown extract option"):
+        FitOptions.build(32, {"tolerance": 1})
+    assert FitOptions.build(32, {"tolerance": 1}, check=False) == FitOptions.build(32, {})  # fit_path ignores them
+
+
 def test_empty_and_bad_input():
     assert extract_curves(PWL.empty(), R) == []
     with pytest.raises(ValueError, match="unknown extract option"):

@@ -344,3 +344,17 @@ def test_adding_edges_to_a_simple_graph_matches_simple_edges():
         expected = simple_edges(np.concatenate([g.edges, new]))
         got = g.with_edges(new, n)
         assert got.dtype == expected.dtype and np.array_equal(got, expected)
+
+
+def test_refine_options_hold_lengths_in_grid_units():
+    import dataclasses
+
+    from nervecore.refine import RefineOptions
+
+    o = RefineOptions.build(64, delta_r=2.0)
+    assert o.delta_r_len == 2.0 * 2.0 / 64 and o.delta_p_len == DEFAULTS["delta_p"] * 2.0 / 64
+    assert o.n_p == DEFAULTS["n_p"] and o.brep is DEFAULTS["brep"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.delta_r_len = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match="unknown refine option"):
+        RefineOptions.build(64, delta=3)
