@@ -5,7 +5,8 @@
 :func:`refine` (``driver``) cleans the graph into a :class:`SimpleGraph` (``graph``: cached
 degrees, neighbours, dangling ends and path summary) and runs the repair steps on it to a
 fixed point with :class:`RefineOptions` (``options``): clean-up and small cycles
-(``cleanup``), gaps at dangling ends (``gaps``), spurs and multi-paths (``prune``). Each step
+(``cleanup``), gaps at dangling ends (``gaps``), spurs and multi-paths (``prune``), then whole components the repairs removed are put back
+(``restore``). Each step
 is public on its own, on any :class:`~nervecore.grid.PWL`.
 """
 
@@ -15,6 +16,7 @@ from .gaps import bridge, close_ends, reconnect, trim_hooks
 from .graph import SimpleGraph
 from .options import DEFAULTS, RefineOptions
 from .prune import merge_multipaths, remove_spurs
+from .restore import restore_lost_components
 
 __all__ = [
     "DEFAULTS",
@@ -30,4 +32,5 @@ __all__ = [
     "remove_spurs",
     "merge_multipaths",
     "collapse_small_cycles",
+    "restore_lost_components",
 ]

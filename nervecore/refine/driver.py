@@ -21,7 +21,9 @@ each a function of its own, in rounds until a round changes nothing:
    endpoints closer than ``delta_p`` keep the shortest.
 
 After the rounds, with ``brep=True`` the protruding paths still ending free are removed, once
-(the paper's B-Rep option), up to ``protrusion_max`` vertices long. All distances are options in units of the cube edge
+(the paper's B-Rep option), up to ``protrusion_max`` vertices long. Last, with ``restore``
+(:func:`~nervecore.refine.restore.restore_lost_components`), components of the cleaned input
+that the repairs removed entirely are put back whole (small holes, short isolated curves). All distances are options in units of the cube edge
 ``l = 2 / resolution`` (see :data:`DEFAULTS`), held in grid units by :class:`RefineOptions`.
 
 The steps pass a :class:`SimpleGraph` between them, built once by the clean-up, whose
@@ -46,6 +48,7 @@ from .gaps import bridge_ends, close_free_ends, reconnect_ends, trim_end_hooks
 from .graph import SimpleGraph
 from .options import RefineOptions
 from .prune import merge_paths, remove_protrusions
+from .restore import restore_lost_components
 
 __all__ = ["refine"]
 
@@ -62,7 +65,11 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     o = RefineOptions.build(int(resolution), **options)
-    return refine_graph(clean_graph(pwl, o.merge_tol_len), o).to_pwl()
+    cleaned = clean_graph(pwl, o.merge_tol_len)
+    out = refine_graph(cleaned, o).to_pwl()
+    if o.restore:
+        out = restore_lost_components(cleaned.to_pwl(), out, o.restore_near_len, o.restore_min_vertices)
+    return out
 
 
 def refine_graph(g: SimpleGraph, o: RefineOptions) -> SimpleGraph:

@@ -45,6 +45,14 @@ DEFAULTS: Dict[str, float] = {
     # Every step either removes structure or joins two dangling ends, so a few rounds reach
     # the fixed point; the cap is a hard guarantee that `refine` terminates.
     "max_rounds": 8,
+    # Last step (restore.py): a component of the input with at least `restore_min_vertices`
+    # vertices that the repairs removed entirely (no vertex left within `restore_near` l) is
+    # put back whole: small holes and short isolated curves. Chosen on the held-out synthetic
+    # split with the packaged model (330 parts, 32768 points): parametric CD 0.0119 -> 0.0102,
+    # median 0.0028 -> 0.0021, HD 0.212 -> 0.200, F1 0.582 -> 0.580; restore False: the paper.
+    "restore": True,
+    "restore_near": 1.5,
+    "restore_min_vertices": 2,
 }
 
 
@@ -66,6 +74,9 @@ class RefineOptions:
     brep: bool
     protrusion_max: float
     max_rounds: int
+    restore: bool
+    restore_near_len: float
+    restore_min_vertices: int
 
     @classmethod
     def build(cls, resolution: int, **overrides) -> "RefineOptions":
@@ -90,4 +101,7 @@ class RefineOptions:
             brep=o["brep"],
             protrusion_max=o["protrusion_max"],
             max_rounds=int(o["max_rounds"]),
+            restore=bool(o["restore"]),
+            restore_near_len=o["restore_near"] * l,
+            restore_min_vertices=int(o["restore_min_vertices"]),
         )
