@@ -38,6 +38,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from ..atomic import default_mode
 from ..transform import Normalization
 from .shape import Shape, kind_code, kind_from_code
 
@@ -148,7 +149,7 @@ def write_shard(path, arrays: Dict[str, np.ndarray], max_mb: Optional[float] = N
         size = os.path.getsize(tmp)
         if max_mb is not None and size > max_mb * 1e6:
             raise ShardTooBig(size, max_mb)
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, default_mode(path.parent))  # mkstemp makes 0600; the umask is never changed
         if force:
             os.replace(tmp, path)
         else:
@@ -177,12 +178,6 @@ class ShardTooBig(ValueError):
     def __init__(self, size: int, max_mb: float) -> None:
         super().__init__(f"the shard would be {size / 1e6:.1f} MB, over --max-mb {max_mb:g}")
         self.size, self.max_mb = size, max_mb
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def is_shard(path) -> bool:
