@@ -212,22 +212,26 @@ def staged(paths: Sequence[str | os.PathLike], force: bool = False) -> Iterator[
 
 def check_writable(path: str | os.PathLike, force: bool = False) -> None:
     """Fail early (before any work) when ``path`` cannot be written: ``IsADirectoryError`` for a
-    directory, ``FileExistsError`` for an existing file without ``force``, ``PermissionError`` /
-    ``NotADirectoryError`` / ``OSError`` (naming the folder) when no file can be created beside it.
-    Creates missing parent folders and probes them with a real temporary file (removed at once)."""
+    directory, ``FileExistsError`` for an existing file without ``force``, ``NotADirectoryError`` /
+    ``PermissionError`` / ``OSError`` naming the folder when no file can be created there. Probes
+    the nearest existing folder with a real temporary file (removed at once); creates nothing else."""
     path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(errno.EISDIR, f"{path} is a directory, not a file name", str(path))
     if path.exists() and not force:
         raise _exists_error(path)
-    parent = path.parent
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, f"cannot write {path}: {folder} is not a folder", str(folder))
+    tmp = temp_path(folder / path.name)
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp = temp_path(path)
         os.close(_create(tmp))
-        _discard(tmp)
     except OSError as exc:
-        raise type(exc)(exc.errno, f"cannot write {path}: {exc.strerror or exc} ({parent})", str(parent)) from None
+        raise type(exc)(exc.errno, f"cannot write {path}: {exc.strerror or exc} in {folder}", str(folder)) from None
+    finally:
+        _discard(tmp)
 
 
 class _Terminated(SystemExit):

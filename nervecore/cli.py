@@ -2,18 +2,21 @@
 
 Each module in :mod:`nervecore.commands` listed in ``_COMMANDS`` provides
 ``add_parser(subparsers)`` (which registers its arguments) and ``run(args) -> int``.
-Errors a user can fix (bad files, bad options) are raised as ``ValueError``,
-``FileNotFoundError`` or :class:`UsageError` and printed as one line with exit code 2.
+Errors a user can fix (bad files, bad options, an unwritable location) are raised as
+``ValueError``, ``FileNotFoundError``, ``OSError`` or :class:`UsageError` and printed as one line
+with exit code 2; anything else is a bug: one line saying so and where its traceback was written,
+exit code 70.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import Optional, Sequence
 
-__all__ = ["main", "UsageError", "say", "warn", "detail"]
+__all__ = ["main", "UsageError", "say", "warn", "detail", "user_error", "bug_report", "EXIT_BUG"]
 
 # Subcommand modules, in the order ``--help`` lists them. A module that fails to import
 # (an optional dependency missing) is skipped so the rest of the CLI still works.
@@ -89,20 +92,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit codes of every command (``../shared/notes/cli-contract.md``).
+EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, EXIT_BUG = 0, 1, 2, 70
+
+
+def user_error(exc: BaseException) -> Optional[str]:
+    """The one-line message of an error the user can fix (bad input or usage, a file that cannot
+    be written, no memory), or None for anything else - a bug."""
+    if isinstance(exc, (UsageError, ValueError, FileNotFoundError, FileExistsError, ImportError)):
+        return str(exc)
+    if isinstance(exc, MemoryError):
+        return f"not enough memory ({exc or 'MemoryError'}); try a smaller input"
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename and str(exc.filename) not in str(exc.strerror or "") else ""
+        text = exc.strerror or str(exc)
+        return text if where and text.startswith(str(exc.filename)) else f"{where}{text}"
+    return None
+
+
+def bug_report(command: str, exc: BaseException) -> str:
+    """Write the traceback of an internal error to a file in the temp folder; the one-line
+    message to print (exit code 70)."""
+    import tempfile
+    import time
+    import traceback
+
+    text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    try:
+        fd, path = tempfile.mkstemp(prefix=f"nervecore-bug-{time.strftime('%Y%m%d-%H%M%S')}-", suffix=".txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(f"nervecore {_version()} {command}: {' '.join(sys.argv)}\n\n{text}")
+        where = f"full report in {path}"
+    except OSError:
+        where = "no report could be written"
+    return (f"nervecore {command}: internal error (a bug, please report it): "
+            f"{type(exc).__name__}: {str(exc)[:200]}; {where}")
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run one command; returns its exit code (0 done, 1 some inputs of a batch failed, 2 bad
+    input or usage, 70 an internal error with its traceback written to a report file)."""
+    from .atomic import cleanup_on_sigterm
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
-        return 2
+        return EXIT_USAGE
     try:
-        return int(args.run(args) or 0)
-    except (UsageError, ValueError, FileNotFoundError, ImportError) as exc:
-        print(f"nervecore {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        with cleanup_on_sigterm():
+            return int(args.run(args) or 0)
     except KeyboardInterrupt:
         print(f"nervecore {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - classified: user errors exit 2, anything else is a bug (70)
+        message = user_error(exc)
+        if message is None:
+            print(bug_report(args.command, exc), file=sys.stderr)
+            return EXIT_BUG
+        print(f"nervecore {args.command}: error: {message.splitlines()[0] if message else type(exc).__name__}",
+              file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

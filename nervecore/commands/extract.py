@@ -13,7 +13,13 @@ do not depend on the part's units.
 from __future__ import annotations
 
 import argparse
+import functools
+import glob
+import os
+import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from ..cli import UsageError
 
@@ -33,6 +39,11 @@ EXAMPLES = """examples:
   nervecore extract part.stl -o part.json             (a mesh: its surface is sampled first)
   nervecore extract part.ply -o part.json --weights runs/r32/best.npz
   nervecore extract part.ply -o part.json --tta 8     (average 8 mirrored copies)
+  nervecore extract scans/ 'more/*.ply' --out-dir curves/          (a batch: the model is loaded once)
+  nervecore extract scans/ --out-dir curves/ --scheduler local:4   (a batch over 4 Dask workers)
+
+exit codes: 0 done; 1 a batch finished but some inputs failed (each named on stderr); 2 bad input
+or usage (one line on stderr); 70 an internal error (a bug: the line says where its report is).
 """
 
 
@@ -44,9 +55,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("input", type=Path, help="point cloud or mesh: .ply .xyz .txt .npy .npz .obj .stl .off")
+    p.add_argument("input", type=str, nargs="+",
+                   help="point cloud or mesh: .ply .xyz .txt .npy .npz .obj .stl .off; several files, folders "
+                        "(their point-cloud files) or quoted globs make a batch")
     p.add_argument("-o", "--output", type=Path,
-                   help="output file (default: INPUT's name, extension included, + .curves.FORMAT)")
+                   help="output file of a single input (default: INPUT's name, extension included, "
+                        "+ .curves.FORMAT)")
+    p.add_argument("--out-dir", type=Path, metavar="DIR",
+                   help="write each input's output into DIR (named INPUT's name + .curves.FORMAT) "
+                        "instead of beside the input")
+    p.add_argument("--scheduler", metavar="SPEC",
+                   help="batch: spread the files over a Dask cluster, local:N (N worker processes here) or a "
+                        "scheduler address; each worker loads the model once (pip install 'nervecore[distributed]')")
     p.add_argument("--backend", default="numpy",
                    help="network backend: numpy (the forward pass in plain NumPy: no framework to import, the "
                         "fastest start; torch's outputs to 1e-5), torch or jax (default: numpy)")
@@ -65,7 +85,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mesh-points", type=int, default=32768, metavar="N",
                    help="surface samples drawn from a mesh input (default: 32768)")
     p.add_argument("--plot", type=Path, help="also write a picture: .png (matplotlib) or .html (interactive)")
-    p.add_argument("--force", action="store_true", help="replace an existing output file")
+    p.add_argument("--force", action="store_true",
+                   help="replace existing output files (without it nothing existing is replaced, checked at "
+                        "the moment each file is put in place)")
     p.add_argument("--tta", type=int, default=1, metavar="K",
                    help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
                         "about K times the network time; default: 1 = off)")
@@ -119,66 +141,334 @@ def _check_options(args, fmt: str) -> None:
             raise UsageError(f"{fmt.upper()} output needs OpenCascade: pip install 'nervecore[cad]'") from None
 
 
-def run(args: argparse.Namespace) -> int:
-    import time
+# ---------------------------------------------------------------------- planning
+@dataclass(frozen=True)
+class Job:
+    """One input and the files it will produce (``plot`` None when no picture is asked for)."""
 
-    t0 = time.perf_counter()
-    import numpy as np
+    input: Path
+    output: Path
+    plot: Optional[Path] = None
 
-    import nervecore
-    from nervecore.cli import detail, say, warn
-    from nervecore.data import read_points
-    from nervecore.pipeline import extract
-    from nervecore.transform import check_scale
 
-    t_import = time.perf_counter()
-    if not args.input.is_file():
-        raise FileNotFoundError(f"{args.input}: no such file")
-    if args.output is not None and _same_file(args.input, args.output):
-        raise UsageError(f"refusing to overwrite the input {args.input}: choose another --output")
-    out, fmt = output_path(args.input, args.output, args.format)
-    _check_options(args, fmt)
-    for target in [out] + ([args.plot] if args.plot else []):
-        if _same_file(args.input, target):
-            raise UsageError(f"refusing to overwrite the input {args.input} with {target}")
-        if target.exists() and not args.force:
-            raise UsageError(f"{target} exists; pass --force to replace it")
+@dataclass(frozen=True)
+class Options:
+    """What every input of a run is written with (picklable: it travels to Dask workers)."""
+
+    fmt: str
+    spacing: Optional[float]
+    samples: bool
+    binary: bool
+    units: Optional[str]
+    mesh_points: int
+    tta: int
+    force: bool
+    backend: str
+    weights: Optional[str]
+    threads: Optional[int]
+    verbosity: int
+
+
+def _is_glob(spec: str) -> bool:
+    return any(ch in spec for ch in "*?[")
+
+
+def expand_inputs(specs: Sequence[str]) -> Tuple[List[Path], List[str], bool]:
+    """Files of the ``specs`` (files, folders: their point-cloud files, globs) in order, without
+    repeats or this command's own outputs; the specs that match nothing; whether it is a batch
+    (several specs, a folder or a glob)."""
+    from nervecore.data.readers import MESH_FORMATS, POINT_FORMATS
+
+    known = {e.lower() for e in tuple(POINT_FORMATS) + tuple(MESH_FORMATS)}
+    batch = len(specs) > 1
+    files: List[Path] = []
+    missing: List[str] = []
+    for spec in specs:
+        p = Path(spec)
+        if p.is_dir():
+            batch = True
+            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in known
+                           and ".curves." not in q.name and not q.name.startswith("."))
+        elif not p.exists() and _is_glob(spec):
+            batch = True
+            found = sorted(Path(q) for q in glob.glob(spec, recursive=True)
+                           if Path(q).is_file() and ".curves." not in Path(q).name)
+        else:
+            found = [p]
+        if not found:
+            missing.append(spec)
+        files.extend(found)
+    seen, unique = set(), []
+    for f in files:
+        key = os.path.abspath(f)
+        if key not in seen:
+            seen.add(key)
+            unique.append(f)
+    return unique, missing, batch
+
+
+def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
+    """Jobs, the input specs that matched nothing, and whether it is a batch. Every error that
+    can be known before any work - bad options, colliding or existing outputs, an unwritable
+    output or plot location - is a :class:`UsageError` (or OSError) here."""
+    from nervecore.atomic import check_writable
+
+    inputs, missing, batch = expand_inputs(args.input)
+    if not inputs:
+        raise UsageError(f"{' '.join(args.input)}: no point-cloud files found")
+    if batch and args.output is not None:
+        raise UsageError("-o/--output names the output of one input; with several inputs use --out-dir DIR")
+    if batch and args.plot is not None:
+        raise UsageError("--plot draws one input; run it per file, or leave it out of a batch")
+    if args.out_dir is not None and args.output is not None:
+        raise UsageError("give -o/--output or --out-dir, not both")
+    if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
+        raise UsageError(f"--out-dir {args.out_dir} is a file, not a folder")
+    if not batch and not inputs[0].is_file():
+        raise FileNotFoundError(f"{inputs[0]}: no such file")
     if not 1 <= args.tta <= 48:
         raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
     if args.plot and args.plot.suffix.lower() not in (".png", ".html", ".htm"):
         raise UsageError(f"--plot {args.plot}: use a .png or .html file name")
-    points = read_points(args.input, n_points=args.mesh_points, report=lambda m: say(args, m))
-    side = check_scale(points, name=str(args.input))
-    t_read = time.perf_counter()
+    jobs: List[Job] = []
+    fmt = None
+    for src in inputs:
+        if args.output is not None and _same_file(src, args.output):
+            raise UsageError(f"refusing to overwrite the input {src}: choose another --output")
+        out, fmt = output_path(src, args.output, args.format)
+        if args.out_dir is not None:
+            out = args.out_dir / out.name
+        jobs.append(Job(src, out, args.plot))
+    _check_options(args, fmt)
+    by_output: Dict[str, Path] = {}
+    all_inputs = {os.path.abspath(j.input) for j in jobs}
+    for job in jobs:
+        for target in [job.output] + ([job.plot] if job.plot else []):
+            key = os.path.abspath(target)
+            if key in all_inputs or any(_same_file(j.input, target) for j in jobs[:1] if not batch):
+                raise UsageError(f"refusing to overwrite the input {target}: choose another output")
+            if key in by_output:
+                raise UsageError(f"{by_output[key]} and {job.input} would both write {target}; "
+                                 "rename one or use separate --out-dir runs")
+            by_output[key] = job.input
+    if args.plot is not None and os.path.abspath(args.plot) == os.path.abspath(jobs[0].output):
+        raise UsageError(f"--plot {args.plot} is also the curves output")
+    existing = [t for j in jobs for t in [j.output] + ([j.plot] if j.plot else []) if t.exists() and not t.is_dir()]
+    if existing and not args.force:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise UsageError(f"{existing[0]} exists{more}; pass --force to replace it")
+    for job in jobs:
+        for target in [job.output] + ([job.plot] if job.plot else []):
+            check_writable(target, force=True)  # a directory, an unwritable folder: now, not after the work
+    return jobs, missing, batch
+
+
+def options_of(args: argparse.Namespace, fmt: str) -> Options:
+    from nervecore.cli import _verbosity
+
+    return Options(fmt=fmt, spacing=args.spacing, samples=args.samples, binary=args.binary, units=args.units,
+                   mesh_points=args.mesh_points, tta=args.tta, force=args.force, backend=args.backend,
+                   weights=None if args.weights is None else str(args.weights),
+                   threads=getattr(args, "threads", None), verbosity=_verbosity(args))
+
+
+# ---------------------------------------------------------------------- one input
+def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], None]] = None) -> str:
+    """Read ``job.input``, find its curves with ``model`` and write the job's files, all of them
+    or none (:func:`nervecore.atomic.staged`). Returns the summary line for stdout; raises
+    ``ValueError`` / ``OSError`` naming the file for bad inputs and unwritable outputs."""
+    import time
+
+    import numpy as np
+
+    from nervecore.atomic import staged
+    from nervecore.data import read_points
+    from nervecore.pipeline import extract
+    from nervecore.transform import check_scale
+
+    t0 = time.perf_counter()
+    points = read_points(job.input, n_points=opt.mesh_points, report=report if opt.verbosity >= 0 else None)
+    side = check_scale(points, resolution=model.resolution, name=str(job.input))
+    if opt.verbosity > 0 and report is not None:
+        report(_policy_line(job.input, points, model.config))
+    t1 = time.perf_counter()
+    try:
+        result = extract(points, model=model, tta=opt.tta)
+    except ValueError as exc:
+        raise ValueError(exc if str(exc).startswith(str(job.input)) else f"{job.input}: {exc}") from None
+    t2 = time.perf_counter()
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    size = side * float(np.linalg.norm((hi - lo) / side))  # the bounding-box diagonal, without overflow
+    options = {"units": opt.units or "none"} if opt.fmt in _CAD else {
+        "spacing": opt.spacing, "size": size, "samples": opt.samples, "binary": opt.binary}
+    targets = [job.output] + ([job.plot] if job.plot else [])
+    with staged(targets, force=opt.force) as tmp:
+        result.save(tmp[job.output], **options)
+        if job.plot:
+            result.plot(tmp[job.plot], points=points, title=job.input.name)
+    t3 = time.perf_counter()
+    kinds: Dict[str, int] = {}
+    for c in result.curves:
+        kinds[c.kind] = kinds.get(c.kind, 0) + 1
+    summary = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())) or "none"
+    if opt.verbosity > 0 and report is not None:
+        report(f"{job.input}: seconds: read {t1 - t0:.2f}, extract {t2 - t1:.2f} "
+               f"({', '.join(f'{k} {v:.3f}' for k, v in result.timings.items())}), write {t3 - t2:.2f}")
+    if not result.curves and opt.verbosity >= 0 and report is not None:
+        report(f"nervecore extract: warning: {job.input}: no curves found")
+    return f"{job.input}: {len(points)} points -> {len(result.curves)} curves ({summary})"
+
+
+def _policy_line(name: Path, points, config) -> str:
+    """What the input policy does to this cloud: how many repeated / near-repeated points merge."""
+    import numpy as np
+
+    from nervecore.input_policy import voxel_representatives
+    from nervecore.transform import normalization_for
+
+    if not config.input_voxel > 0:
+        return f"{name}: {len(points)} points, input policy off (every point used)"
+    g = normalization_for(points, extent=config.extent).to_grid(points)
+    kept = len(voxel_representatives(g, config.input_voxel * 2.0 / config.resolution))
+    exact = len(points) - len(np.unique(points, axis=0)) if len(points) <= 5_000_000 else -1
+    return (f"{name}: {len(points)} points, {kept} after the input policy (one per voxel of "
+            f"{config.input_voxel:g} cube edges): {len(points) - kept} repeated or near-repeated merged"
+            + (f", {exact} exact duplicates among them" if exact >= 0 else ""))
+
+
+# ---------------------------------------------------------------------- workers (Dask)
+@functools.lru_cache(maxsize=4)
+def _worker_model(backend: str, weights: Optional[str], threads: Optional[int]):
+    """The model of a worker process, loaded once per (backend, weights)."""
+    import nervecore
+    from nervecore.threads import set_threads
+
+    set_threads(threads)
+    return nervecore.load_model(backend, weights)
+
+
+def run_remote(job: Job, opt: Options) -> Tuple[str, str, List[str]]:
+    """A worker's task: ``(status, line, messages)``, status "ok" (line: the summary), "failed"
+    (line: the one-line error) or "bug" (line: the report line). Never raises."""
+    from nervecore.cli import bug_report, user_error
+
+    messages: List[str] = []
+    try:
+        model = _worker_model(opt.backend, opt.weights, opt.threads)
+        return "ok", extract_one(job, model, opt, report=messages.append), messages
+    except Exception as exc:  # noqa: BLE001 - classified below: a bug is reported as one (exit 70)
+        msg = user_error(exc)
+        if msg is None:
+            return "bug", bug_report("extract", exc), messages
+        return "failed", f"nervecore extract: error: {msg}", messages
+
+
+# ---------------------------------------------------------------------- the command
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    t0 = time.perf_counter()
+    import nervecore
+    from nervecore.cli import EXIT_BUG, detail, say, warn
+
+    t_import = time.perf_counter()
+
+    jobs, missing, batch = plan(args)
+    opt = options_of(args, output_path(jobs[0].input, args.output, args.format)[1])
     from nervecore.threads import set_threads
 
     set_threads(args.threads)  # before the backend is imported (XLA reads its flags then)
-    model = nervecore.load_model(args.backend, args.weights)
+    t_plan = time.perf_counter()
+    model = nervecore.load_model(args.backend, args.weights)  # bad weights: one line, before any input
+    t_load = time.perf_counter()
     if args.resolution is not None and args.resolution != model.resolution:
         raise UsageError(
             f"the weights are for resolution {model.resolution}, not --resolution {args.resolution}; "
             "pass weights trained at that resolution"
         )
-    t_load = time.perf_counter()
-    result = extract(points, model=model, tta=args.tta)
-    t_run = time.perf_counter()
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    size = side * float(np.linalg.norm((hi - lo) / side))  # the bounding-box diagonal, without overflow
-    options = {"units": args.units or "none"} if fmt in _CAD else {
-        "spacing": args.spacing, "size": size, "samples": args.samples, "binary": args.binary}
-    result.save(out, **options)
-    if args.plot:
-        result.plot(args.plot, points=points, title=args.input.name)
-    t_write = time.perf_counter()
-    kinds = {}
-    for c in result.curves:
-        kinds[c.kind] = kinds.get(c.kind, 0) + 1
-    summary = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())) or "none"
-    print(f"{args.input}: {len(points)} points -> {len(result.curves)} curves ({summary})")
-    say(args, f"wrote {out}" + (f" and {args.plot}" if args.plot else "") + f" in {t_write - t0:.2f} s")
-    detail(args, f"seconds: import {t_import - t0:.2f}, read {t_read - t_import:.2f}, load model "
-                 f"{t_load - t_read:.2f}, extract {t_run - t_load:.2f} "
-                 f"({', '.join(f'{k} {v:.3f}' for k, v in result.timings.items())}), write {t_write - t_run:.2f}")
-    if not result.curves:
-        warn(args, f"{args.input}: no curves found")
-    return 0
+    if not batch:
+        line = extract_one(jobs[0], model, opt, report=lambda m: print(m, file=sys.stderr, flush=True))
+        print(line, flush=True)
+        say(args, f"wrote {jobs[0].output}" + (f" and {jobs[0].plot}" if jobs[0].plot else "")
+            + f" in {time.perf_counter() - t0:.2f} s")
+        detail(args, f"seconds: import {t_import - t0:.2f}, checks {t_plan - t_import:.2f}, "
+                     f"load model {t_load - t_plan:.2f}")
+        return 0
+    for spec in missing:
+        print(f"nervecore extract: error: {spec}: no such file or no match", file=sys.stderr)
+    failed, bugs = len(missing), 0
+    bar = _progress(len(jobs), quiet=opt.verbosity < 0)
+    for status, line, messages in _results(jobs, model, opt, args.scheduler):
+        for m in messages:
+            bar.write(m)
+        if status == "ok":
+            bar.write(line, file=sys.stdout)
+        else:
+            bar.write(line)
+            failed += status == "failed"
+            bugs += status == "bug"
+        bar.update(1)
+    bar.close()
+    total = len(jobs) + len(missing)
+    if failed or bugs:
+        warn(args, f"{failed + bugs} of {total} inputs failed" + (f" ({bugs} internal errors)" if bugs else ""))
+    else:
+        say(args, f"wrote {len(jobs)} outputs" + (f" into {args.out_dir}" if args.out_dir else ""))
+    return EXIT_BUG if bugs else (1 if failed else 0)
+
+
+def _results(jobs: List[Job], model, opt: Options, scheduler: Optional[str]) -> Iterator[Tuple[str, str, List[str]]]:
+    """``run_remote``'s answers for every job: here, one after the other with ``model``, or on a
+    Dask cluster (each worker loads the model once), in the order they finish."""
+    if scheduler is None:
+        for job in jobs:
+            yield _run_here(job, model, opt)
+        return
+    from nervecore.cluster import dask_client
+
+    with dask_client(scheduler) as client:
+        from distributed import as_completed
+
+        futures = [client.submit(run_remote, job, opt, pure=False) for job in jobs]
+        for fut in as_completed(futures):
+            yield fut.result()
+
+
+def _run_here(job: Job, model, opt: Options) -> Tuple[str, str, List[str]]:
+    from nervecore.cli import bug_report, user_error
+
+    messages: List[str] = []
+    try:
+        return "ok", extract_one(job, model, opt, report=messages.append), messages
+    except Exception as exc:  # noqa: BLE001 - classified: a bug is reported as one (exit 70)
+        msg = user_error(exc)
+        if msg is None:
+            return "bug", bug_report("extract", exc), messages
+        return "failed", f"nervecore extract: error: {msg}", messages
+
+
+class _Lines:
+    """The progress bar's stand-in without tqdm (or with -q): messages only."""
+
+    def __init__(self, total: int, quiet: bool) -> None:
+        self.total, self.done, self.quiet = total, 0, quiet
+
+    def write(self, line: str, file=None) -> None:
+        print(line, file=file or sys.stderr, flush=True)
+
+    def update(self, n: int) -> None:
+        self.done += n
+        if not self.quiet:
+            print(f"[{self.done}/{self.total}]", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, quiet: bool):
+    """A tqdm bar on stderr (silent with -q), or plain ``[i/n]`` lines without tqdm."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _Lines(total, quiet)
+    return tqdm(total=total, file=sys.stderr, unit="file", disable=quiet, dynamic_ncols=True, leave=False)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..io import atomic_write
 from ..quiet import QuietStdout
+from ..safe_npz import inspect_npz, load_npy, load_npz
 from ..transform import Normalization
 from .brep import BRepOptions, require_ocp, sample_surface, shape_from_brep
 from .shape import Shape, kind_code, kind_from_code, normalize_together
@@ -69,6 +70,8 @@ def read_points(path, min_points: int = MIN_POINTS, mesh: str = "sample", n_poin
     vertices. A point cloud stays a point cloud. .stl and .off files are read with trimesh.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not a point-cloud file")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     if mesh not in ("sample", "vertices"):
@@ -136,6 +139,11 @@ def read_mesh(path) -> Tuple[np.ndarray, np.ndarray]:
 
 
 def _check_points(pts, path, min_points: int) -> np.ndarray:
+    kind = getattr(pts, "dtype", np.dtype("f8")).kind
+    if kind == "c":
+        raise ValueError(f"{path}: points are complex numbers ({pts.dtype}); give real x, y, z coordinates")
+    if kind not in "iuf":
+        raise ValueError(f"{path}: points are not numbers (dtype {pts.dtype}); give x, y, z coordinates")
     try:
         arr = np.asarray(pts, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -150,15 +158,27 @@ def _check_points(pts, path, min_points: int) -> np.ndarray:
     return arr
 
 
+def _unprefixed(path: Path, exc: ValueError) -> ValueError:
+    """``PATH: cannot read points (why)`` from a ``PATH: why`` of :mod:`nervecore.safe_npz`."""
+    msg = str(exc)
+    return ValueError(f"{path}: cannot read points ({msg[len(str(path)) + 2:] if msg.startswith(str(path)) else msg})")
+
+
 def _read_npy(path: Path) -> np.ndarray:
-    return np.load(path, allow_pickle=False)
+    try:
+        return load_npy(path)
+    except ValueError as exc:
+        raise _unprefixed(path, exc) from None
 
 
 def _read_npz(path: Path) -> np.ndarray:
-    with np.load(path, allow_pickle=False) as data:
-        if "points" not in data.files:
-            raise ValueError(f"{path}: no 'points' array (keys: {', '.join(data.files) or 'none'})")
-        return data["points"]
+    try:
+        return load_npz(path, ["points"])["points"]
+    except ValueError as exc:
+        raise _unprefixed(path, exc) from None
+    except KeyError:
+        keys = inspect_npz(path)
+        raise ValueError(f"{path}: no 'points' array (keys: {', '.join(keys) or 'none'})") from None
 
 
 def _read_xyz(path: Path) -> np.ndarray:
@@ -168,9 +188,9 @@ def _read_xyz(path: Path) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an empty file: the checks below say so
         try:
-            arr = np.loadtxt(path, comments="#", dtype=np.float64, ndmin=2, encoding="utf-8")
+            arr = np.loadtxt(path, comments="#", dtype=np.float64, ndmin=2, encoding="utf-8-sig")
         except (ValueError, UnicodeDecodeError):
-            with open(path, "r", encoding="utf-8", errors="strict") as fh:
+            with open(path, "r", encoding="utf-8-sig", errors="strict") as fh:
                 text = fh.read()
             if "," in text:
                 try:
@@ -178,8 +198,12 @@ def _read_xyz(path: Path) -> np.ndarray:
                 except ValueError:
                     pass
     if arr is None or (arr.size and arr.shape[1] not in (3, 6)):
-        with open(path, "r", encoding="utf-8", errors="strict") as fh:
-            return _read_xyz_lines(path, fh.read().replace(",", " "))
+        try:
+            with open(path, "r", encoding="utf-8-sig", errors="strict") as fh:
+                text = fh.read()
+        except UnicodeDecodeError:
+            raise ValueError(f"{path}: not a text file of x y z rows (not UTF-8)") from None
+        return _read_xyz_lines(path, text.replace(",", " "))
     if arr.size == 0:
         return arr.reshape(-1, 3)
     return np.ascontiguousarray(arr[:, :3])
@@ -217,7 +241,7 @@ def read_obj_mesh(path, faces: bool = True) -> Tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+    with open(path, "r", encoding="utf-8-sig", errors="replace") as fh:
         lines = fh.read().splitlines()
     vlines = [ln[2:] for ln in lines if ln.startswith("v ")]
     flines = [ln[2:] for ln in lines if ln.startswith("f ")] if faces else []
@@ -276,8 +300,9 @@ _PLY_TYPES = {
 def _read_ply(path: Path, faces: bool = False):
     """Vertices of a PLY file; with ``faces``, ``(vertices, triangles)`` (T = 0 without a face
     element right after the vertices; polygons fanned)."""
+    size = os.path.getsize(path)
     with open(path, "rb") as fh:
-        if fh.readline().strip() != b"ply":
+        if fh.readline().strip().removeprefix(b"\xef\xbb\xbf") != b"ply":
             raise ValueError(f"{path}: not a PLY file (no 'ply' magic line)")
         fmt, elements = None, []  # elements: [name, count, [(prop, numpy type or 'list:COUNT:INDEX')]]
         while True:
@@ -289,13 +314,19 @@ def _read_ply(path: Path, faces: bool = False):
                 continue
             if words[0] == "end_header":
                 break
+            line = " ".join(words)[:60]
             if words[0] == "format":
-                fmt = words[1]
+                fmt = words[1] if len(words) > 1 else None
             elif words[0] == "element":
+                if len(words) != 3 or not words[2].isdigit():
+                    raise ValueError(f"{path}: malformed PLY header line {line!r} (want: element NAME COUNT)")
                 elements.append([words[1], int(words[2]), []])
             elif words[0] == "property":
                 if not elements:
                     raise ValueError(f"{path}: PLY property before any element")
+                if len(words) < 3 or (words[1] == "list" and len(words) < 5):
+                    raise ValueError(f"{path}: malformed PLY header line {line!r} "
+                                     "(want: property TYPE NAME or property list COUNT_TYPE TYPE NAME)")
                 if words[1] == "list":
                     ct, it = _PLY_TYPES.get(words[2]), _PLY_TYPES.get(words[3])
                     elements[-1][2].append((words[4], f"list:{ct}:{it}"))
@@ -316,6 +347,16 @@ def _read_ply(path: Path, faces: bool = False):
         face = elements[at + 1] if faces and at + 1 < len(elements) and elements[at + 1][0] == "face" else None
         if any(t.startswith("list") for _, t in vertex[2]):
             raise ValueError(f"{path}: list properties on PLY vertices are not supported")
+        # every row takes at least its binary size, or 2 bytes a value in ASCII: a header that
+        # promises more rows than the file can hold is refused before anything is allocated
+        body = size - fh.tell()
+        for e in elements[: at + 1]:
+            lists = any(t.startswith("list") for _, t in e[2])
+            row = (max(len(e[2]) * 2, 1) if fmt == "ascii" else
+                   sum(1 if t.startswith("list") else np.dtype(t).itemsize for _, t in e[2]))
+            if e[1] * max(row, 1 if lists else 0) > body:
+                raise ValueError(f"{path}: the PLY header promises {e[1]} {e[0]} rows, more than the "
+                                 f"{body} bytes after it can hold (truncated or corrupt)")
         if fmt == "ascii":
             skip = sum(e[1] for e in before)
             for _ in range(skip):
