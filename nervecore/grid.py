@@ -222,31 +222,65 @@ class NerveGrid:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NerveGrid":
-        """Read a grid written by :meth:`save`."""
+        """Read a grid written by :meth:`save`; sizes are checked from the file's headers before
+        anything is decompressed, and a ``ValueError`` naming the file is raised for anything
+        :meth:`validate` (or the constructor) would reject: indices off the grid, NaN points,
+        wrong-shaped probabilities, a truncated or corrupt file."""
+        from .safe_npz import inspect_npz, load_npz
+
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"no grid file at {path}")
         try:
-            with np.load(path, allow_pickle=False) as d:
-                if "format" not in d or str(d["format"]) != _FORMAT:
-                    raise ValueError(f"{path} is not a nervecore grid file")
-                r = int(d["resolution"])
-                grid = cls.empty(r)
-                occ_idx = d["occupied"].astype(np.int64)
-                grid.occupancy[tuple(occ_idx.T)] = True
-                if "points_dense" in d:
-                    grid.points = d["points_dense"].astype(np.float64)
-                else:
-                    grid.points[tuple(occ_idx.T)] = d["occupied_points"]
-                flag_idx = d["flags"].astype(np.int64)
-                grid.orientation[tuple(flag_idx.T)] = True
-                if "occupancy_prob" in d:
-                    grid.occupancy_prob = d["occupancy_prob"]
-                if "orientation_prob" in d:
-                    grid.orientation_prob = d["orientation_prob"]
-                grid.transform = Normalization(d["transform_center"], float(d["transform_scale"]))
-        except (OSError, KeyError, ValueError) as exc:
+            heads = inspect_npz(path, max_bytes=_MAX_BYTES)
+            if "format" not in heads or heads["format"][1].kind != "U" or heads["format"][0] != ():
+                raise ValueError(f"{path} is not a nervecore grid file")
+            d = load_npz(path, max_bytes=_MAX_BYTES)
+            if str(d["format"]) != _FORMAT:
+                raise ValueError(f"{path} is not a nervecore grid file")
+            r = d["resolution"]
+            if r.shape != () or r.dtype.kind not in "iu" or not 1 <= int(r) <= _MAX_RESOLUTION:
+                raise ValueError(f"resolution must be an int in 1..{_MAX_RESOLUTION}, got {r!r}")
+            r = int(r)
+            occ_idx = _indices(d["occupied"], (r, r, r), "occupied")
+            flag_idx = _indices(d["flags"], (r, r, r, 3), "flags")
+            occupancy = np.zeros((r, r, r), dtype=bool)
+            occupancy[tuple(occ_idx.T)] = True
+            if "points_dense" in d:
+                points = d["points_dense"]
+            else:
+                points = np.zeros((r, r, r, 3))
+                pts = d["occupied_points"]
+                if pts.shape != (len(occ_idx), 3) or pts.dtype.kind != "f":
+                    raise ValueError(f"occupied_points must be ({len(occ_idx)}, 3) floats, got {pts.dtype} {pts.shape}")
+                points[tuple(occ_idx.T)] = pts
+            orientation = np.zeros((r, r, r, 3), dtype=bool)
+            orientation[tuple(flag_idx.T)] = True
+            center, scale = d["transform_center"], d["transform_scale"]
+            if center.shape != (3,) or scale.shape != () or center.dtype.kind != "f" or scale.dtype.kind not in "fiu":
+                raise ValueError("transform_center must be 3 floats and transform_scale one number")
+            grid = cls(r, occupancy, orientation, points, d.get("occupancy_prob"), d.get("orientation_prob"),
+                       Normalization(center, float(scale)))
+            grid.validate()
+        except KeyError as exc:
+            raise ValueError(f"cannot read grid file {path}: no {exc} array") from None
+        except (ValueError, TypeError, IndexError, MemoryError) as exc:
             if isinstance(exc, ValueError) and "nervecore grid" in str(exc):
                 raise
-            raise ValueError(f"cannot read grid file {path}: {exc}") from exc
+            msg = str(exc).removeprefix(f"{path}: ")
+            raise ValueError(f"cannot read grid file {path}: {msg}") from None
         return grid
+
+
+_MAX_RESOLUTION = 512
+_MAX_BYTES = 4 << 30
+
+
+def _indices(a: np.ndarray, shape: tuple, name: str) -> np.ndarray:
+    """(N, len(shape)) int64 indices, each inside ``shape``, or a ValueError naming ``name``."""
+    if a.dtype.kind not in "iu" or a.ndim != 2 or a.shape[1] != len(shape):
+        raise ValueError(f"{name} must be (N, {len(shape)}) integer indices, got {a.dtype} {a.shape}")
+    a = a.astype(np.int64)
+    if len(a) and ((a < 0).any() or (a >= np.asarray(shape)).any()):
+        raise ValueError(f"{name} holds indices outside the {'x'.join(map(str, shape))} grid")
+    return a

@@ -59,6 +59,7 @@ __all__ = [
     "init_weights",
     "weight_shapes",
     "read_weights",
+    "check_weights_file",
     "write_weights",
     "lower_neighbours",
     "outputs_to_grid",
@@ -68,6 +69,13 @@ __all__ = [
 
 WEIGHTS_FORMAT = "nervecore.weights"
 WEIGHTS_VERSION = 1
+#: Upper bounds of the integer options of :class:`ModelConfig` (memory grows as resolution^3 x width).
+CONFIG_LIMITS = {"resolution": 256, "width": 1024, "k": 64, "point_layers": 32, "conv_layers": 32,
+                 "decoder_layers": 32}
+#: A weights file may declare at most this many bytes of arrays (checked before decompressing).
+MAX_WEIGHTS_BYTES = 1 << 30
+_META = {"__format__": "U", "__version__": "iu", "__config__": "U", "__extra__": "U"}
+_COUNTERS = ("seed", "epochs_trained", "steps_trained", "epoch_step")
 ENTRY_POINT_GROUP = "nervecore.backends"
 
 # name -> (module:attribute of the Model subclass, pip extra, framework module it needs).
@@ -115,6 +123,8 @@ class ModelConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"model config: {name} must be a positive int, got {v!r}")
+            if v > CONFIG_LIMITS[name]:
+                raise ValueError(f"model config: {name} {v} is over the supported {CONFIG_LIMITS[name]}")
             object.__setattr__(self, name, int(v))
         if self.decoder_layers < 1:
             raise ValueError("model config: decoder_layers must be >= 1")
@@ -258,31 +268,75 @@ def write_weights(
     return path
 
 
+def check_weights_file(path: str | os.PathLike) -> Dict[str, tuple]:
+    """Validate a weights file from its zip directory and array headers alone, before any array
+    is decompressed: ``{name: (shape, dtype)}``. ``ValueError`` naming the file when it is not an
+    .npz, declares more than :data:`MAX_WEIGHTS_BYTES`, lacks the format key, has metadata that are
+    not scalars of the right type, or arrays that are not floating-point numbers."""
+    from .safe_npz import inspect_npz
+
+    headers = inspect_npz(path, MAX_WEIGHTS_BYTES)
+    if "__format__" not in headers or "__config__" not in headers:
+        raise ValueError(f"{path} is not a nervecore weights file (no __format__ / __config__)")
+    for name, (shape, dtype) in headers.items():
+        if name in _META:
+            if shape != () or dtype.kind not in _META[name] or dtype.itemsize > 4 << 20:
+                raise ValueError(f"{path}: {name} must be a scalar {'string' if _META[name] == 'U' else 'int'}, "
+                                 f"got dtype {dtype} shape {shape}")
+        elif dtype.kind != "f":
+            raise ValueError(f"{path}: array {name} has dtype {dtype}, expected floating-point numbers")
+    return headers
+
+
+def _json_object(path: Path, name: str, text: str) -> dict:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: {name} is not valid JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: {name} must be a JSON object, got a {type(value).__name__}")
+    return value
+
+
 def read_weights(path: str | os.PathLike) -> tuple:
-    """Read a file written by :func:`write_weights` -> (config, weights, optimizer or None, extra)."""
+    """Read a file written by :func:`write_weights` -> (config, weights, optimizer or None, extra).
+
+    Everything is validated first (:func:`check_weights_file`, then the config and counters);
+    any problem - truncation, flipped bits, a foreign file, out-of-range options - is one
+    ``ValueError`` naming the file.
+    """
+    from .safe_npz import load_npz
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no weights file at {path}")
     try:
-        with np.load(path, allow_pickle=False) as d:
-            if "__format__" not in d.files or str(d["__format__"]) != WEIGHTS_FORMAT:
-                raise ValueError(f"{path} is not a nervecore weights file")
-            version = int(d["__version__"])
-            if version > WEIGHTS_VERSION:
-                raise ValueError(f"{path}: weights format version {version} is newer than this nervecore ({WEIGHTS_VERSION})")
-            raw_config = json.loads(str(d["__config__"]))
-            if isinstance(raw_config, dict) and "input_voxel" not in raw_config:
-                raw_config["input_voxel"] = 0.0  # written before the input policy: trained on every point
-            config = ModelConfig.from_dict(raw_config)
-            extra = json.loads(str(d["__extra__"])) if "__extra__" in d.files else {}
-            weights = {n: d[n] for n in d.files if not n.startswith("__") and not n.startswith("adam.")}
-            opt = {n[5:]: d[n] for n in d.files if n.startswith("adam.")}
-    except (OSError, KeyError, json.JSONDecodeError, EOFError) as exc:
-        raise ValueError(f"cannot read weights file {path}: {exc}") from exc
+        check_weights_file(path)
+        d = load_npz(path, max_bytes=MAX_WEIGHTS_BYTES)
     except ValueError as exc:
-        if str(path) in str(exc):
+        msg = str(exc)
+        if "not a nervecore weights file" in msg:
             raise
-        raise ValueError(f"cannot read weights file {path}: {exc}") from exc
+        raise ValueError(f"cannot read weights file {path}: {msg.removeprefix(f'{path}: ')}") from None
+    if str(d["__format__"]) != WEIGHTS_FORMAT:
+        raise ValueError(f"{path} is not a nervecore weights file")
+    version = int(d["__version__"]) if "__version__" in d else 0
+    if version > WEIGHTS_VERSION:
+        raise ValueError(f"{path}: weights format version {version} is newer than this nervecore ({WEIGHTS_VERSION})")
+    raw_config = _json_object(path, "the config", str(d["__config__"]))
+    if "input_voxel" not in raw_config:
+        raw_config["input_voxel"] = 0.0  # written before the input policy: trained on every point
+    extra = _json_object(path, "the extra data", str(d["__extra__"])) if "__extra__" in d else {}
+    for key in _COUNTERS:
+        v = extra.get(key, 0)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{path}: {key} must be a non-negative int, got {v!r}")
+    try:
+        config = ModelConfig.from_dict(raw_config)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"cannot read weights file {path}: {exc}") from None
+    weights = {n: d[n] for n in d if not n.startswith("__") and not n.startswith("adam.")}
+    opt = {n[5:]: d[n] for n in d if n.startswith("adam.")}
     return config, _check_weights(weights, config, str(path)), (opt or None), extra
 
 
