@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -193,9 +194,12 @@ def plot_html(path, points=None, pwl: Optional[PWL] = None, curves: Sequence = (
                    "distance": list(DISTANCE_COLORS)},
         "steps": list(DISTANCE_STEPS),
     }
-    # "</" never appears inside the script: a title or name cannot end it early
-    payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
-    html = _HTML.replace("__DATA__", payload).replace("__TITLE__", _escape(data["title"]))
+    # no "<", ">" or "&" inside the script (JSON escapes them), so no title or name can end it early,
+    # open a comment or an entity
+    payload = (json.dumps(data, separators=(",", ":"), ensure_ascii=True)
+               .replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026"))
+    fill = {"__TITLE__": _escape(data["title"]), "__DATA__": payload}
+    html = re.sub("__TITLE__|__DATA__", lambda m: fill[m.group(0)], _HTML)  # one pass: nothing filled is re-read
     path = Path(path)
     with atomic_write(path, "w") as fh:
         fh.write(html)
@@ -203,7 +207,9 @@ def plot_html(path, points=None, pwl: Optional[PWL] = None, curves: Sequence = (
 
 
 def _escape(s: str) -> str:
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    """Text for an HTML element or attribute."""
+    return (str(s).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+            .replace('"', "&quot;").replace("'", "&#39;"))
 
 
 _HTML = """<!DOCTYPE html>
