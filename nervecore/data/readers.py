@@ -190,8 +190,11 @@ def _read_xyz(path: Path) -> np.ndarray:
         try:
             arr = np.loadtxt(path, comments="#", dtype=np.float64, ndmin=2, encoding="utf-8-sig")
         except (ValueError, UnicodeDecodeError):
-            with open(path, "r", encoding="utf-8-sig", errors="strict") as fh:
-                text = fh.read()
+            try:
+                with open(path, "r", encoding="utf-8-sig", errors="strict") as fh:
+                    text = fh.read()
+            except UnicodeDecodeError:
+                raise ValueError(f"{path}: not a text file of x y z rows (not UTF-8)") from None
             if "," in text:
                 try:
                     arr = np.loadtxt(io.StringIO(text.replace(",", " ")), comments="#", dtype=np.float64, ndmin=2)
