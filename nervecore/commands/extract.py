@@ -400,11 +400,11 @@ def run(args: argparse.Namespace) -> int:
     bar = _progress(len(jobs), quiet=opt.verbosity < 0)
     for status, line, messages in _results(jobs, model, opt, args.scheduler):
         for m in messages:
-            bar.write(m)
+            bar.write(m, file=sys.stderr)
         if status == "ok":
             bar.write(line, file=sys.stdout)
         else:
-            bar.write(line)
+            bar.write(line, file=sys.stderr)
             failed += status == "failed"
             bugs += status == "bug"
         bar.update(1)
@@ -454,7 +454,7 @@ class _Lines:
         self.total, self.done, self.quiet = total, 0, quiet
 
     def write(self, line: str, file=None) -> None:
-        print(line, file=file or sys.stderr, flush=True)
+        print(line, file=file, flush=True)
 
     def update(self, n: int) -> None:
         self.done += n

@@ -1,0 +1,111 @@
+"""Batch extraction (#13): several inputs, folders and globs with --out-dir, the model loaded once,
+bad files reported and skipped (exit 1), colliding or existing outputs refused before any work,
+and the same curves as one run per file - here and on a Dask ``local:2`` cluster."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nervecore
+from nervecore.cli import main
+from nervecore.samples import plate_with_hole
+
+
+def cli(args, capsys):
+    rc = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    assert rc != 70, f"internal error (a bug): {err}"
+    return rc, out, err
+
+
+@pytest.fixture(scope="module")
+def clouds(tmp_path_factory):
+    """Three small clouds (.npy, .xyz, .ply) and their curves from one CLI run each."""
+    from nervecore.data import write_points
+
+    d = tmp_path_factory.mktemp("clouds")
+    files = []
+    for i, ext in enumerate(("npy", "xyz", "ply")):
+        pts = plate_with_hole(n_points=2000, seed=i, hole_radius=0.2 + 0.05 * i).points.astype(np.float64)
+        files.append(write_points(d / f"part{i}.{ext}", pts))
+    single = {}
+    for f in files:
+        assert main(["extract", str(f), "-o", str(d / f"{f.name}.single.json"), "-q"]) == 0
+        single[f.name] = json.loads((d / f"{f.name}.single.json").read_text())
+        (d / f"{f.name}.single.json").unlink()
+    return d, files, single
+
+
+def _docs(folder: Path):
+    return {p.name[: -len(".curves.json")]: json.loads(p.read_text()) for p in folder.glob("*.curves.json")}
+
+
+def test_batch_gives_the_curves_of_one_run_per_file(clouds, tmp_path, capsys, monkeypatch):
+    d, files, single = clouds
+    loads = []
+    real = nervecore.load_model
+    monkeypatch.setattr(nervecore, "load_model", lambda *a, **k: loads.append(a) or real(*a, **k))
+    rc, out, err = cli(["extract", *files, "--out-dir", tmp_path / "out"], capsys)
+    assert rc == 0, err
+    assert len(loads) == 1  # the model is loaded once for the whole batch
+    assert out.count("\n") == 3 and all(f"{f}: 2000 points ->" in out for f in files)
+    assert _docs(tmp_path / "out") == single
+
+
+def test_folders_and_globs(clouds, tmp_path, capsys):
+    d, files, single = clouds
+    rc, _, err = cli(["extract", d, "--out-dir", tmp_path / "a", "-q"], capsys)
+    assert rc == 0 and err == "" and _docs(tmp_path / "a") == single  # -q: no progress bar either
+    rc, _, err = cli(["extract", str(d / "part*.[np]*"), "--out-dir", tmp_path / "b", "-q"], capsys)
+    assert rc == 0 and set(_docs(tmp_path / "b")) == {"part0.npy", "part2.ply"}
+
+
+def test_one_bad_file_is_reported_and_skipped(clouds, tmp_path, capsys):
+    d, files, single = clouds
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex\nend_header\n")
+    rc, out, err = cli(["extract", files[0], bad, tmp_path / "missing.xyz", files[1], "--out-dir", tmp_path / "o"],
+                       capsys)
+    assert rc == 1
+    assert f"{bad}: malformed PLY header line" in err and "missing.xyz: no such file" in err
+    assert "2 of 4 inputs failed" in err
+    assert set(_docs(tmp_path / "o")) == {files[0].name, files[1].name}
+
+
+def test_batch_usage_errors_come_before_any_work(clouds, tmp_path, capsys, monkeypatch):
+    d, files, single = clouds
+
+    def no_work(*a, **k):
+        raise AssertionError("work started before the usage checks")
+
+    monkeypatch.setattr(nervecore, "load_model", no_work)
+    twin = tmp_path / "other"
+    twin.mkdir()
+    (twin / files[0].name).write_bytes(files[0].read_bytes())
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / f"{files[1].name}.curves.json").write_text("mine")
+    cases = [
+        ([files[0], twin / files[0].name, "--out-dir", tmp_path / "x"], "would both write"),
+        ([*files, "-o", tmp_path / "x.json"], "with several inputs use --out-dir"),
+        ([*files, "--plot", tmp_path / "x.html"], "--plot draws one input"),
+        ([*files, "--out-dir", tmp_path / "taken"], "exists; pass --force"),
+        ([str(tmp_path / "nothing*.ply")], "no point-cloud files found"),
+    ]
+    for args, fragment in cases:
+        rc, _, err = cli(["extract", *args], capsys)
+        assert rc == 2 and err.count("\n") == 1 and fragment in err, err
+    assert (tmp_path / "taken" / f"{files[1].name}.curves.json").read_text() == "mine"
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_dask_cluster_gives_the_same_curves(clouds, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    d, files, single = clouds
+    rc, out, err = cli(["extract", *files, "--out-dir", tmp_path / "dask", "--scheduler", "local:2", "-q"], capsys)
+    assert rc == 0, err
+    assert len(out.splitlines()) == 3 and all(f"{f}: 2000 points ->" in out for f in files)
+    assert _docs(tmp_path / "dask") == single  # array-identical: the same JSON text, number for number
