@@ -37,3 +37,30 @@ def abc_dev_dir() -> Path:
     if not d.is_dir() or not any(d.glob("*.npz")):
         pytest.skip(f"ABC dev set not found at {d} (set NERVECORE_SHARED)")
     return d
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "internal_error: the test provokes exit code 70 on purpose")
+
+
+@pytest.fixture(autouse=True)
+def _internal_errors_are_defects(request, monkeypatch):
+    """Exit code 70 (an internal error: a bug) fails every test that does not provoke it on purpose
+    (marker ``internal_error``), whatever exit code the test itself expected: no catch-all can
+    turn a bug into a passing test."""
+    if request.node.get_closest_marker("internal_error"):
+        yield
+        return
+    import nervecore.cli as cli
+
+    seen = []
+    real = cli.bug_report
+
+    def record(command, exc):
+        seen.append(exc)
+        return real(command, exc)
+
+    monkeypatch.setattr(cli, "bug_report", record)
+    yield
+    if seen:
+        pytest.fail(f"an internal error (exit code 70) happened: {type(seen[0]).__name__}: {seen[0]}")

@@ -149,6 +149,7 @@ def test_a_failed_plot_leaves_no_json(tmp_path, cloud, tiny_weights, capsys, mon
     assert list(tmp_path.iterdir()) == []  # neither file, no temporary file
 
 
+@pytest.mark.internal_error
 def test_an_internal_error_exits_70_with_a_report(tmp_path, cloud, tiny_weights, capsys, monkeypatch):
     def bug(*a, **k):
         raise KeyError("a bug in the pipeline")
