@@ -13,6 +13,7 @@ do not depend on the part's units.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import glob
 import os
@@ -397,8 +398,26 @@ def run(args: argparse.Namespace) -> int:
     for spec in missing:
         print(f"nervecore extract: error: {spec}: no such file or no match", file=sys.stderr)
     failed, bugs = len(missing), 0
+    with contextlib.ExitStack() as stack:
+        client = None
+        if args.scheduler is not None:  # connect (or start the cluster) before the progress bar
+            from nervecore.cluster import dask_client
+
+            client = stack.enter_context(dask_client(args.scheduler))
+        failed, bugs = _batch(jobs, model, opt, client, failed)
+    total = len(jobs) + len(missing)
+    if failed or bugs:
+        warn(args, f"{failed + bugs} of {total} inputs failed" + (f" ({bugs} internal errors)" if bugs else ""))
+    else:
+        say(args, f"wrote {len(jobs)} outputs" + (f" into {args.out_dir}" if args.out_dir else ""))
+    return EXIT_BUG if bugs else (1 if failed else 0)
+
+
+def _batch(jobs: List[Job], model, opt: Options, client, failed: int) -> Tuple[int, int]:
+    """Run the jobs with a progress bar; (failed, internal errors) counts."""
+    bugs = 0
     bar = _progress(len(jobs), quiet=opt.verbosity < 0)
-    for status, line, messages in _results(jobs, model, opt, args.scheduler):
+    for status, line, messages in _results(jobs, model, opt, client):
         for m in messages:
             bar.write(m, file=sys.stderr)
         if status == "ok":
@@ -409,29 +428,21 @@ def run(args: argparse.Namespace) -> int:
             bugs += status == "bug"
         bar.update(1)
     bar.close()
-    total = len(jobs) + len(missing)
-    if failed or bugs:
-        warn(args, f"{failed + bugs} of {total} inputs failed" + (f" ({bugs} internal errors)" if bugs else ""))
-    else:
-        say(args, f"wrote {len(jobs)} outputs" + (f" into {args.out_dir}" if args.out_dir else ""))
-    return EXIT_BUG if bugs else (1 if failed else 0)
+    return failed, bugs
 
 
-def _results(jobs: List[Job], model, opt: Options, scheduler: Optional[str]) -> Iterator[Tuple[str, str, List[str]]]:
-    """``run_remote``'s answers for every job: here, one after the other with ``model``, or on a
-    Dask cluster (each worker loads the model once), in the order they finish."""
-    if scheduler is None:
+def _results(jobs: List[Job], model, opt: Options, client) -> Iterator[Tuple[str, str, List[str]]]:
+    """``run_remote``'s answers for every job: here, one after the other with ``model``, or on
+    the Dask ``client``'s cluster (each worker loads the model once), in the order they finish."""
+    if client is None:
         for job in jobs:
             yield _run_here(job, model, opt)
         return
-    from nervecore.cluster import dask_client
+    from distributed import as_completed
 
-    with dask_client(scheduler) as client:
-        from distributed import as_completed
-
-        futures = [client.submit(run_remote, job, opt, pure=False) for job in jobs]
-        for fut in as_completed(futures):
-            yield fut.result()
+    futures = [client.submit(run_remote, job, opt, pure=False) for job in jobs]
+    for fut in as_completed(futures):
+        yield fut.result()
 
 
 def _run_here(job: Job, model, opt: Options) -> Tuple[str, str, List[str]]:
