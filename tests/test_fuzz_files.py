@@ -85,6 +85,13 @@ def test_mutated_point_files(tmp_path_factory, name, data):
     pts = _check_points_or_error(path)
     if pts is not None and raw == VALID[name]:
         assert np.allclose(pts, PTS, atol=1e-6)
+    if name.endswith(".npz"):  # eval's and training's reader of the same files
+        from nervecore.data import load_sample
+
+        try:
+            load_sample(path)
+        except ValueError as exc:
+            assert str(path) in str(exc), str(exc)
 
 
 @pytest.fixture(scope="module")

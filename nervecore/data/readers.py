@@ -19,6 +19,8 @@ import json
 import os
 import re
 import warnings
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Optional, Tuple
 
@@ -547,6 +549,7 @@ def load_sample(path) -> Shape:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
+    inspect_npz(path)  # sizes and dtypes from the headers: a one-line error before anything is loaded
     try:
         data = np.load(path, allow_pickle=False)
         files = set(data.files)
@@ -584,7 +587,8 @@ def load_sample(path) -> Shape:
             normals = data["normals"] if "normals" in files else None
             return Shape(points=points.astype(np.float32), curves=curves, kinds=kinds, normals=normals,
                          transform=transform, rotation=rotation, name=name, meta=meta)
-        except (KeyError, TypeError, json.JSONDecodeError) as exc:
+        except (KeyError, TypeError, IndexError, json.JSONDecodeError, zipfile.BadZipFile, zlib.error, EOFError,
+                OSError) as exc:
             raise ValueError(f"{path}: malformed sample ({type(exc).__name__}: {exc})") from exc
         except ValueError as exc:
             msg = str(exc)
