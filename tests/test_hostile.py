@@ -414,3 +414,16 @@ def test_the_same_cloud_in_any_unit_gives_the_same_curves(tmp_path, capsys):
         assert [len(c["points"]) for c in docs[s]["curves"]] == [len(c["points"]) for c in docs[1.0]["curves"]]
         for a, b in zip(docs[s]["curves"], docs[1.0]["curves"]):
             assert np.allclose(np.asarray(a["points"]) / s, b["points"], atol=1e-6)
+
+
+@pytest.mark.parametrize("module", ["atomic", "safe_npz"])
+def test_the_file_safety_modules_import_nothing_else_from_nervecore(module):
+    import ast
+
+    tree = ast.parse((Path(nervecore.__file__).parent / f"{module}.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            assert node.level == 0 and not (node.module or "").startswith("nervecore"), ast.dump(node)
+        elif isinstance(node, ast.Import):
+            assert not any(a.name.startswith("nervecore") for a in node.names)
+    assert nervecore.io.atomic_write is atomic_write  # the old name still works

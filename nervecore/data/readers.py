@@ -549,12 +549,13 @@ def load_sample(path) -> Shape:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    inspect_npz(path)  # sizes and dtypes from the headers: a one-line error before anything is loaded
     try:
+        inspect_npz(path)  # sizes and dtypes from the headers: a one-line error before anything is loaded
         data = np.load(path, allow_pickle=False)
         files = set(data.files)
     except Exception as exc:
-        raise ValueError(f"{path}: not a readable .npz file ({type(exc).__name__}: {exc})") from exc
+        why = str(exc).removeprefix(f"{path}: ") if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+        raise ValueError(f"{path}: not a readable .npz file ({why})") from exc
     with data:
         if "shard" in files and "point_offsets" in files:
             raise ValueError(f"{path}: a packed shard of many shapes, not one sample; read it with "
