@@ -130,9 +130,14 @@ def test_output_problems_are_found_before_any_network_work(tmp_path, cloud, tiny
 
 
 def test_unwritable_folder(tmp_path, cloud, tiny_weights, capsys):
-    ro = Path("/sys/nervecore-test.json")  # read-only even for root
-    if os.access("/sys", os.W_OK) and not ro.parent.is_dir():
-        pytest.skip("no read-only folder to try")
+    ro = Path("/sys/nervecore-test.json")  # not writable, even for root, on Linux
+    try:
+        os.close(os.open(ro, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except OSError:
+        pass
+    else:
+        ro.unlink()
+        pytest.skip("/sys is writable here: no unwritable folder to try")
     rc, _, err = cli(["extract", cloud, "-o", ro, "--weights", tiny_weights], capsys)
     one_line_error(rc, err, "cannot write", ro)
 
