@@ -109,3 +109,21 @@ def test_a_dask_cluster_gives_the_same_curves(clouds, tmp_path, capsys):
     assert rc == 0, err
     assert len(out.splitlines()) == 3 and all(f"{f}: 2000 points ->" in out for f in files)
     assert _docs(tmp_path / "dask") == single  # array-identical: the same JSON text, number for number
+
+
+def test_a_worker_loads_the_model_once(clouds, tmp_path, monkeypatch):
+    from nervecore.commands import extract as ex
+
+    d, files, single = clouds
+    loads = []
+    real = nervecore.load_model
+    monkeypatch.setattr(nervecore, "load_model", lambda *a, **k: loads.append(a) or real(*a, **k))
+    ex._worker_model.cache_clear()
+    opt = ex.Options(fmt="json", spacing=None, samples=True, binary=False, units=None, mesh_points=32768, tta=1,
+                     force=False, backend="numpy", weights=None, threads=None, verbosity=-1)
+    answers = [ex.run_remote(ex.Job(f, tmp_path / f"{f.name}.curves.json"), opt) for f in files]
+    ex._worker_model.cache_clear()
+    assert [a[0] for a in answers] == ["ok"] * 3 and len(loads) == 1
+    assert _docs(tmp_path) == single
+    status, line, _ = ex.run_remote(ex.Job(files[0], tmp_path / f"{files[0].name}.curves.json"), opt)
+    assert status == "failed" and "exists; pass --force" in line  # a publish-time clash, reported, not raised

@@ -440,7 +440,15 @@ def _results(jobs: List[Job], model, opt: Options, client) -> Iterator[Tuple[str
         return
     from distributed import as_completed
 
-    futures = [client.submit(run_remote, job, opt, pure=False) for job in jobs]
+    import dataclasses
+
+    def absolute(job: Job) -> Job:  # workers may run in another folder (or on another machine)
+        return Job(Path(os.path.abspath(job.input)), Path(os.path.abspath(job.output)),
+                   None if job.plot is None else Path(os.path.abspath(job.plot)))
+
+    if opt.weights is not None:
+        opt = dataclasses.replace(opt, weights=os.path.abspath(opt.weights))
+    futures = [client.submit(run_remote, absolute(job), opt, pure=False) for job in jobs]
     for fut in as_completed(futures):
         yield fut.result()
 
