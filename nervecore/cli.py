@@ -72,8 +72,15 @@ def _version() -> str:
     return f"nervecore {__version__}"
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the contract's one-line usage errors (exit code 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="nervecore",
         description="Sharp feature curves of CAD point clouds with NerVE.",
     )

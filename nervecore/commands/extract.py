@@ -8,6 +8,10 @@ fits lines/circles/arcs/B-splines and writes them in the input's frame and units
 edges in STEP / IGES / BRep (OpenCascade, ``pip install 'nervecore[cad]'``). Dense samples are
 ``--spacing`` x the part's bounding-box diagonal apart (at most 1000 per curve), so output sizes
 do not depend on the part's units.
+
+Several inputs (files, folders, quoted globs) make a batch: the model is loaded once, each file is
+reported and skipped when bad, ``--out-dir`` collects the outputs and ``--scheduler`` spreads the
+files over a Dask cluster.
 """
 
 from __future__ import annotations
