@@ -272,7 +272,7 @@ class NerveGrid:
         return grid
 
 
-_MAX_RESOLUTION = 512
+_MAX_RESOLUTION = 256  # the largest model resolution; the dense arrays of 256^3 take 0.5 GB
 _MAX_BYTES = 4 << 30
 
 
