@@ -48,6 +48,14 @@ def npy_header(fh) -> Header:
     return tuple(int(s) for s in shape), dtype
 
 
+def _size(n: int) -> str:
+    """Bytes for people: 192 KB, 24 GB."""
+    for unit, step in (("GB", 1e9), ("MB", 1e6), ("KB", 1e3)):
+        if n >= step:
+            return f"{n / step:.3g} {unit}"
+    return f"{n} bytes"
+
+
 def _nbytes(shape, dtype: np.dtype) -> int:
     n = dtype.itemsize
     for s in shape:
@@ -72,8 +80,8 @@ def inspect_npz(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> Dict[str
             for info in zf.infolist():
                 name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
                 if info.file_size > max_bytes:
-                    raise ValueError(f"array {name!r} declares {info.file_size / 1e6:.0f} MB, over the "
-                                     f"{max_bytes / 1e6:.0f} MB this file may hold")
+                    raise ValueError(f"array {name!r} declares {_size(info.file_size)}, over the "
+                                     f"{_size(max_bytes)} this file may hold")
                 with zf.open(info) as fh:
                     try:
                         shape, dtype = npy_header(fh)
@@ -85,8 +93,8 @@ def inspect_npz(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> Dict[str
                                          f"entry holds {info.file_size - fh.tell()}: the file is corrupt")
                 total += size
                 if total > max_bytes:
-                    raise ValueError(f"the arrays declare {total / 1e6:.0f} MB, over the "
-                                     f"{max_bytes / 1e6:.0f} MB this file may hold")
+                    raise ValueError(f"the arrays declare {_size(total)}, over the "
+                                     f"{_size(max_bytes)} this file may hold")
                 out[name] = (shape, dtype)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
@@ -127,7 +135,7 @@ def load_npy(path: str | os.PathLike, max_bytes: int = MAX_BYTES) -> np.ndarray:
                 raise ValueError(f"{path}: {exc}") from None
             size = _nbytes(shape, dtype)
             if size > max_bytes:
-                raise ValueError(f"{path}: declares {size / 1e6:.0f} MB, over the {max_bytes / 1e6:.0f} MB limit")
+                raise ValueError(f"{path}: declares {_size(size)}, over the {_size(max_bytes)} limit")
             if fh.tell() + size != os.path.getsize(path):
                 raise ValueError(f"{path}: declares shape {shape} ({size} bytes of data) but holds "
                                  f"{os.path.getsize(path) - fh.tell()}: truncated or corrupt")

@@ -210,7 +210,7 @@ def _weights_cases(tmp_path, good: Path):
         (_npz(tmp_path / "other.npz", a=np.zeros(3)).name, "not a nervecore weights file"),
         (_npz(tmp_path / "nan.npz", __config__=np.array(cfg), **meta,
               **dict(w, **{"point0.bias": np.full(w["point0.bias"].shape, np.nan, np.float32)})).name, "NaN or inf"),
-        (make_huge(tmp_path / "huge.npz"), "over the 1074 MB this file may hold"),
+        (make_huge(tmp_path / "huge.npz"), "declares 4.29 GB, over the 1.07 GB this file may hold"),
     ]
 
 
@@ -432,3 +432,15 @@ def test_the_file_safety_modules_import_nothing_else_from_nervecore(module):
         elif isinstance(node, ast.Import):
             assert not any(a.name.startswith("nervecore") for a in node.names)
     assert nervecore.io.atomic_write is atomic_write  # the old name still works
+
+
+def test_declared_sizes_are_bounded_before_decompressing(tmp_path):
+    from nervecore.safe_npz import inspect_npz, load_npz
+
+    np.savez_compressed(tmp_path / "bomb.npz", a=np.zeros((4000, 3)), b=np.zeros((4000, 3)))  # 192 KB, 1 KB zipped
+    assert (tmp_path / "bomb.npz").stat().st_size < 5000
+    assert inspect_npz(tmp_path / "bomb.npz")["a"] == ((4000, 3), np.dtype("<f8"))
+    with pytest.raises(ValueError, match=r"bomb.npz: array 'a' declares 96.1 KB, over the 50 KB"):
+        inspect_npz(tmp_path / "bomb.npz", max_bytes=50_000)
+    with pytest.raises(ValueError, match=r"bomb.npz: the arrays declare 192 KB, over the 150 KB"):
+        load_npz(tmp_path / "bomb.npz", max_bytes=150_000)

@@ -91,7 +91,7 @@ def corpus() -> dict:
         "strings.npz": (_npz_with({"points.npy": _npy_bytes(pts.astype(str))}), "not numbers"),
         "random_bytes.npy": (rng.bytes(300), "not a valid .npy array header"),
         "truncated.npy": (_npy_bytes(pts)[:-100], "truncated or corrupt"),
-        "huge_declared.npy": (_huge_npy_header((1_000_000_000, 3)), "declares 24000 MB"),
+        "huge_declared.npy": (_huge_npy_header((1_000_000_000, 3)), "declares 24 GB"),
         "complex.npy": (_npy_bytes(pts.astype(np.complex64)), "complex numbers"),
         "two_columns.npy": (_npy_bytes(pts[:, :2]), "3 columns"),
         "bools.npy": (_npy_bytes(pts > 0), "not numbers"),
