@@ -444,3 +444,33 @@ def test_declared_sizes_are_bounded_before_decompressing(tmp_path):
         inspect_npz(tmp_path / "bomb.npz", max_bytes=50_000)
     with pytest.raises(ValueError, match=r"bomb.npz: the arrays declare 192 KB, over the 150 KB"):
         load_npz(tmp_path / "bomb.npz", max_bytes=150_000)
+
+
+def test_publish_without_hard_links_still_never_clobbers(tmp_path, monkeypatch):
+    import errno
+
+    from nervecore import atomic
+
+    def no_links(src, dst):
+        raise OSError(errno.EPERM, "hard links not supported here")
+
+    monkeypatch.setattr(os, "link", no_links)
+    target = tmp_path / "t.json"
+    with atomic_write(target, force=False) as fh:
+        fh.write("first")
+    with pytest.raises(FileExistsError, match="t.json exists"):
+        with atomic_write(target, force=False) as fh:
+            fh.write("second")
+    assert target.read_text() == "first" and sorted(p.name for p in tmp_path.iterdir()) == ["t.json"]
+    real_open = open
+
+    def no_proc(path, *a, **k):  # a system without /proc/self/status: the probe file says the mode
+        if str(path).startswith("/proc/"):
+            raise OSError(errno.ENOENT, "no /proc")
+        return real_open(path, *a, **k)
+
+    old = os.umask(0o022)
+    os.umask(old)
+    monkeypatch.setattr("builtins.open", no_proc)
+    assert atomic.default_mode(tmp_path) == 0o666 & ~old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json"]
