@@ -165,7 +165,7 @@ def plot_png(path, points=None, pwl: Optional[PWL] = None, curves: Sequence = ()
     labelled = ax.get_legend_handles_labels()[0]
     if labelled or handles:
         ax.legend(handles=labelled + handles, loc="upper right", fontsize=8)
-    ax.set_title(title or f"{len(curves)} curves")
+    ax.set_title((title or f"{len(curves)} curves").replace("$", r"\$"))  # a file name, not math text
     with atomic_write(path, "wb") as fh:
         fig.savefig(fh, format="png", bbox_inches="tight")
     plt.close(fig)

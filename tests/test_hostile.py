@@ -474,3 +474,11 @@ def test_publish_without_hard_links_still_never_clobbers(tmp_path, monkeypatch):
     monkeypatch.setattr("builtins.open", no_proc)
     assert atomic.default_mode(tmp_path) == 0o666 & ~old
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.json"]
+
+
+def test_png_titles_are_text_not_math(tmp_path):
+    pytest.importorskip("matplotlib")
+    from nervecore.plot import plot_png
+
+    plot_png(tmp_path / "t.png", plate_with_hole(n_points=200).points, None, [], title="a$b_x^2$ and $")
+    assert (tmp_path / "t.png").stat().st_size > 1000
