@@ -480,5 +480,5 @@ def test_png_titles_are_text_not_math(tmp_path):
     pytest.importorskip("matplotlib")
     from nervecore.plot import plot_png
 
-    plot_png(tmp_path / "t.png", plate_with_hole(n_points=200).points, None, [], title="a$b_x^2$ and $")
+    plot_png(tmp_path / "t.png", plate_with_hole(n_points=200).points, None, [], title=r"part$\frac$.ply")  # math: a parse error
     assert (tmp_path / "t.png").stat().st_size > 1000
