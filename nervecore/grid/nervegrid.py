@@ -225,7 +225,7 @@ class NerveGrid:
         anything is decompressed, and a ``ValueError`` naming the file is raised for anything
         :meth:`validate` (or the constructor) would reject: indices off the grid, NaN points,
         wrong-shaped probabilities, a truncated or corrupt file."""
-        from .safe_npz import inspect_npz, load_npz
+        from ..safe_npz import inspect_npz, load_npz
 
         path = Path(path)
         if not path.is_file():
