@@ -12,6 +12,7 @@ Contract for a backend class (a subclass of :class:`Model`)::
     _get_weights() -> dict       # the same names and shapes
     _forward(inputs, mask_e)     # -> NetworkOutputs; mask_e None = predicted occupancy (inference)
     _train_step(inputs, targets) # one Adam step (batch 1) -> dict of float losses
+    _train_batch(batch, count, world_size)  # one Adam step on several samples (optional; see fit)
     _get_optimizer_state() / _set_optimizer_state(state)   # Adam moments, same names (optional)
 
 Weight layout (shared by every backend, see :func:`weight_shapes`): dense layers compute
@@ -648,16 +649,9 @@ class Model:
     def prepare(self, sample) -> tuple:
         """(NetworkInputs, Targets) of an object with ``points`` and ``curves`` (input frame);
         a :class:`PreparedSample` passes through (so callers can cache preparation)."""
-        if isinstance(sample, PreparedSample):
-            if sample.inputs.resolution != self.config.resolution:
-                raise ValueError(f"prepared sample has resolution {sample.inputs.resolution}, the model {self.config.resolution}")
-            return sample.inputs, sample.targets
-        for attr in ("points", "curves"):
-            if not hasattr(sample, attr):
-                raise ValueError(f"training samples need .points and .curves; got a {type(sample).__name__} without .{attr}")
-        inputs = prepare_inputs(sample.points, self.config)
-        targets = prepare_targets(sample.curves, inputs.transform, self.config.resolution)
-        return inputs, targets
+        from .prefetch import prepare_sample
+
+        return prepare_sample(sample, self.config)
 
     def fit(
         self,
@@ -667,67 +661,141 @@ class Model:
         progress: Optional[Callable[[int, int, Dict[str, float]], None]] = None,
         cache: bool = False,
         ema_decay: Optional[float] = None,
+        batch_size: int = 1,
+        rank: int = 0,
+        world_size: int = 1,
+        workers: int = 0,
     ) -> List[float]:
-        """Train with Adam (batch 1); returns the mean total loss of each epoch.
+        """Train with Adam; returns the mean total loss of each epoch (over its steps).
 
         ``samples``: any iterable of objects with ``points`` (N, 3) and ``curves`` (polylines,
         same frame); a one-shot iterator is materialised when ``epochs > 1``. Sequences are
         shuffled per epoch with a generator seeded by (seed, epochs trained so far), so
         ``fit(s, 2)`` equals ``fit(s, 1); fit(s, 1)``. ``progress(step, total, losses)`` is
-        called after every step (total is None when unknown). ``cache`` keeps the prepared
-        inputs in memory between epochs (kNN and GT encoding run once per shape). A
-        ``samples.set_epoch(n)`` method, if any, is called before each epoch (n = epochs trained).
+        called after every step (total: steps of the epoch, None when unknown). ``cache``
+        keeps the prepared inputs in memory between epochs (kNN and GT encoding run once per
+        shape). A ``samples.set_epoch(n)`` method, if any, is called before each epoch (n =
+        epochs trained).
+
+        Batches (:mod:`nervecore.sampler`): each step takes a global batch of ``batch_size *
+        world_size`` samples of the epoch's order; this process (``rank`` of ``world_size``
+        data-parallel ranks, whose gradients the backend sums, e.g. torch.distributed) trains
+        on its slice. The loss of a step is the mean over the global batch of each sample's
+        loss (the per-sample losses of batch 1); ``batch_size=1`` on one rank is exactly the
+        batch-1 training. ``workers`` N > 0 prepares the inputs in N processes ahead of the
+        network step (:mod:`nervecore.prefetch`; the same results for every N).
 
         Resumable mid-epoch: ``epoch_step`` counts the steps done in the current epoch (saved in
-        checkpoints); an unfinished epoch continues with the rest of the same shuffled order.
-        ``ema_decay`` (e.g. 0.999) keeps ``self.ema``, an exponential moving average of the
-        weights updated after every step (the first step starts it at the weights).
+        checkpoints); an unfinished epoch continues with the rest of the same shuffled order
+        (resume with the same global batch). ``ema_decay`` (e.g. 0.999) keeps ``self.ema``, an
+        exponential moving average of the weights updated after every step (the first step
+        starts it at the weights).
         """
+        from .prefetch import prepared as prepared_stream
+        from .sampler import check_batch, epoch_order, num_steps, step_indices
+
         if ema_decay is not None:
             if not 0.0 <= float(ema_decay) < 1.0:
                 raise ValueError(f"ema_decay must lie in [0, 1), got {ema_decay!r}")
             self.ema_decay = float(ema_decay)
         if isinstance(epochs, bool) or not isinstance(epochs, (int, np.integer)) or epochs < 0:
             raise ValueError(f"epochs must be a non-negative int, got {epochs!r}")
+        check_batch(batch_size, rank, world_size)
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
+            raise ValueError(f"workers must be an int >= 0, got {workers!r}")
+        indexable = hasattr(samples, "__len__") and hasattr(samples, "__getitem__")
+        if (world_size > 1 or workers) and not indexable:
+            samples = list(samples)
+            indexable = True
         if epochs > 1 and iter(samples) is samples:
             samples = list(samples)
+            indexable = True
         prepared: Dict[int, tuple] = {}
         history = []
         for _ in range(int(epochs)):
             if hasattr(samples, "set_epoch"):  # e.g. nervecore.data.Dataset: per-epoch augmentation
                 samples.set_epoch(self.epochs_trained)
-            order: Optional[np.ndarray] = None
-            total = len(samples) if hasattr(samples, "__len__") else None
-            if shuffle and total is not None and hasattr(samples, "__getitem__"):
-                rng = np.random.default_rng([self.seed, self.epochs_trained])
-                order = rng.permutation(total)
             start = self.epoch_step
-            if start and order is None:
-                raise ValueError("resuming mid-epoch needs an indexable training set (len and [])")
-            items = (samples[int(i)] for i in order[start:]) if order is not None else iter(samples)
-            losses = []
-            for step, sample in enumerate(items, start):
-                key = int(order[step]) if order is not None else step
-                if cache and key in prepared:
-                    inputs, targets = prepared[key]
-                else:
-                    inputs, targets = self.prepare(sample)
-                    if cache:
-                        prepared[key] = (inputs, targets)
-                parts = self._train_step(inputs, targets)
-                self.steps_trained += 1
-                self.epoch_step = step + 1
-                if self.ema_decay > 0:
-                    self._update_ema()
-                losses.append(parts["loss"])
-                if progress is not None:
-                    progress(step + 1, total, parts)
+            if not indexable:
+                if start:
+                    raise ValueError("resuming mid-epoch needs an indexable training set (len and [])")
+                losses = self._fit_stream(samples, batch_size, progress)
+            else:
+                n = len(samples)
+                order = epoch_order(n, self.seed, self.epochs_trained, shuffle)
+                total = num_steps(n, batch_size, world_size)
+                steps = [step_indices(order, s, batch_size, rank, world_size) for s in range(start, total)]
+                mine = [int(i) for idx, _ in steps for i in idx]
+                need = [i for i in mine if not (cache and i in prepared)]
+                stream = prepared_stream(samples, need, self.config, workers, epoch=self.epochs_trained,
+                                         local=lambda i: self.prepare(samples[i]))
+                losses = []
+                try:
+                    for step, (idx, count) in enumerate(steps, start):
+                        batch = []
+                        for i in (int(j) for j in idx):
+                            if cache and i in prepared:
+                                batch.append(prepared[i])
+                                continue
+                            j, item = next(stream)
+                            assert j == i, (j, i)
+                            if cache:
+                                prepared[i] = item
+                            batch.append(item)
+                        parts = self._step(batch, count, world_size)
+                        self.epoch_step = step + 1
+                        losses.append(parts["loss"])
+                        if progress is not None:
+                            progress(step + 1, total, parts)
+                finally:
+                    stream.close()
             if not losses and not start:
                 raise ValueError("fit got no training samples")
             self.epochs_trained += 1
             self.epoch_step = 0
             history.append(float(np.mean(losses)) if losses else float("nan"))
         return history
+
+    def _fit_stream(self, samples: Iterable, batch_size: int, progress) -> List[float]:
+        """One epoch over a one-shot iterable, in batches of ``batch_size`` (one rank)."""
+        losses: List[float] = []
+        batch: list = []
+        step = 0
+
+        def flush() -> None:
+            nonlocal step
+            parts = self._step(batch, len(batch), 1)
+            step += 1
+            self.epoch_step = step
+            losses.append(parts["loss"])
+            if progress is not None:
+                progress(step, None, parts)
+            batch.clear()
+
+        for sample in samples:
+            batch.append(self.prepare(sample))
+            if len(batch) == batch_size:
+                flush()
+        if batch:
+            flush()
+        return losses
+
+    def _step(self, batch: list, count: int, world_size: int) -> Dict[str, float]:
+        """One optimizer step on this rank's ``batch`` of a global batch of ``count`` samples."""
+        if world_size == 1 and count == 1 and len(batch) == 1:
+            parts = self._train_step(*batch[0])  # batch 1: exactly the per-sample step
+        else:
+            parts = self._train_batch(batch, count, world_size)
+        self.steps_trained += 1
+        if self.ema_decay > 0:
+            self._update_ema()
+        return parts
+
+    def _train_batch(self, batch: list, count: int, world_size: int) -> Dict[str, float]:
+        """One Adam step on the gradient of ``sum(per-sample loss) / count`` over the global
+        batch: this rank's ``batch`` of (NetworkInputs, Targets) pairs, summed over the
+        ``world_size`` ranks by the backend. Returns the global batch's mean losses."""
+        raise NotImplementedError(f"the {self.backend} backend trains at batch size 1 only")
 
     def _update_ema(self) -> None:
         w = self._get_weights()

@@ -106,6 +106,23 @@ def _train_step(params, opt_state, batch, config: ModelConfig):
     return optax.apply_updates(params, updates), opt_state, parts
 
 
+@functools.partial(jax.jit, static_argnames=("config",))
+def _train_batch_step(params, opt_state, batch, weight, config: ModelConfig):
+    """One Adam step on a stacked batch (leading axis B): the loss is ``sum_b weight[b] *
+    loss_b`` (weight 1/count for real samples, 0 for padding). With the batch sharded over a
+    mesh's data axis and the parameters replicated, XLA sums the gradients over devices."""
+    _TRACES["train_batch"] += 1
+
+    def loss_fn(p):
+        per = jax.vmap(lambda b: network.losses(p, b, config))(batch)
+        parts = {k: jnp.sum(v * weight) for k, v in per.items()}
+        return parts["loss"], parts
+
+    (_, parts), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+    updates, opt_state = _optimizer(config).update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, parts
+
+
 # ---------------------------------------------------------------------- padding
 def _pad(a: np.ndarray, size: int, fill) -> np.ndarray:
     """``a`` padded along axis 0 to ``size`` rows of ``fill``."""
@@ -224,6 +241,68 @@ class JaxModel(Model):
             "gt_ori": _pad(ori[flat_e], len(idx_e), 0.0),
             "gt_pnt": _pad(pnt[flat_e], len(idx_e), 0.0),
         }
+
+    # -- batches and data parallelism ----------------------------------------------------
+    _mesh = None  # a jax.sharding.Mesh with axis "data" (set_devices), or None: one device
+    _rows = 0  # the largest padded batch so far (short last batches reuse its compilation)
+
+    def set_devices(self, n: int) -> "JaxModel":
+        """Train data-parallel over the first ``n`` of ``jax.devices()`` (a Mesh with a
+        ``data`` axis: each device takes 1/n of every batch, the parameters are replicated);
+        n = 1: JAX's default device. Returns self."""
+        from jax.sharding import Mesh
+
+        devices = jax.devices()
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"devices must be an int >= 1, got {n!r}")
+        if n > len(devices):
+            raise ValueError(f"{n} devices asked for, JAX sees {len(devices)} ({devices[0].platform}); on the CPU "
+                             f"set XLA_FLAGS=--xla_force_host_platform_device_count={n} before JAX starts")
+        self._mesh = Mesh(np.array(devices[:n]), ("data",)) if n > 1 else None
+        return self
+
+    @property
+    def num_devices(self) -> int:
+        return 1 if self._mesh is None else int(self._mesh.devices.size)
+
+    def _stack(self, batch: list, count: int):
+        """The samples' padded arrays stacked to (B, ...) at common buckets (the largest point
+        and M_e buckets of the batch), padded with weight-0 copies of the first sample to a
+        multiple of the device count; and the (B,) sample weights."""
+        per = [self._batch(i, t) for i, t in batch]
+        r3 = self.config.resolution**3
+        nb = max(len(p["features"]) for p in per)
+        ne = max(len(p["idx_e"]) for p in per)
+        fill = {"features": 0.0, "cube": r3, "idx_e": r3, "lower_e": r3, "w_e": 0.0, "gt_ori": 0.0, "gt_pnt": 0.0}
+        for p in per:
+            for key, value in fill.items():
+                p[key] = _pad(p[key], nb if key in ("features", "cube") else ne, value)
+        d = self.num_devices
+        rows = max(-(-len(per) // d) * d, self._rows)
+        self._rows = rows
+        weight = np.zeros(rows, np.float32)
+        weight[: len(per)] = 1.0 / count
+        per += [per[0]] * (rows - len(per))
+        stacked = {k: np.stack([p[k] for p in per]) for k in per[0]}
+        return stacked, weight
+
+    def _train_batch(self, batch: list, count: int, world_size: int) -> Dict[str, float]:
+        if world_size != 1:
+            raise ValueError("the JAX backend runs data parallel over the devices of one process (set_devices), "
+                             "not over ranks")
+        stacked, weight = self._stack(batch, count)
+        opt_state = self._optimizer_state()
+        params = self.params
+        if self._mesh is not None:
+            from jax.sharding import NamedSharding, PartitionSpec
+
+            data = NamedSharding(self._mesh, PartitionSpec("data"))
+            same = NamedSharding(self._mesh, PartitionSpec())
+            stacked = jax.device_put(stacked, data)
+            weight = jax.device_put(weight, data)
+            params, opt_state = jax.device_put((params, opt_state), same)
+        self.params, self._opt_state, parts = _train_batch_step(params, opt_state, stacked, weight, config=self.config)
+        return {k: float(v) for k, v in parts.items()}
 
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
         batch = self._batch(inputs, targets)

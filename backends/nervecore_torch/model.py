@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -13,7 +13,7 @@ from nervecore.threads import network_threads, torch_threads
 
 from .network import NerveNet, from_layout, to_layout
 
-__all__ = ["TorchModel", "losses"]
+__all__ = ["TorchModel", "losses", "batch_losses", "all_reduce_sum"]
 
 
 def losses(net: NerveNet, inputs: NetworkInputs, targets: Targets) -> Dict[str, torch.Tensor]:
@@ -40,6 +40,66 @@ def losses(net: NerveNet, inputs: NetworkInputs, targets: Targets) -> Dict[str, 
     else:  # a shape without curves: only occupancy is learned
         l_e = l_p = occ_logit.new_zeros(())
     return {"loss": l_o + l_e + l_p, "occupancy": l_o, "orientation": l_e, "point": l_p}
+
+
+def batch_losses(net: NerveNet, batch: List[Tuple[NetworkInputs, Targets]], count: int) -> Dict[str, torch.Tensor]:
+    """``sum over the batch of each sample's losses (as :func:`losses`) / count``, in one
+    batched pass: the clouds' points concatenated, cube indices of sample b offset by b r^3,
+    the convolutions on a (B, C, r, r, r) batch, the decoders on the concatenated cube lists
+    with per-element weights 1 / (the sample's list length * count). ``count`` is the size of
+    the global batch (this rank's ``batch`` is part of it)."""
+    r = net.config.resolution
+    r3, b_n = r**3, len(batch)
+    dev = next(net.parameters()).device
+    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
+    features = np.concatenate([i.features for i, _ in batch])
+    cube = np.concatenate([i.cube + b * r3 for b, (i, _) in enumerate(batch)])
+    inv = np.concatenate([i.inverse_count for i, _ in batch])
+    f_occ, f_ori, f_pnt = net.encode(t(features), t(cube), t(inv), batch=b_n)
+    idx_o, w_o, gt_o, idx_e, low_e, w_e, gt_e, gt_p = [], [], [], [], [], [], [], []
+    for b, (inputs, targets) in enumerate(batch):
+        flat_o = np.flatnonzero(inputs.mask_o)
+        idx_o.append(flat_o + b * r3)
+        w_o.append(np.full(len(flat_o), 1.0 / (len(flat_o) * count), np.float32))
+        gt_o.append(targets.occupancy.reshape(-1)[flat_o])
+        flat_e = np.flatnonzero(targets.mask_e)
+        if len(flat_e):
+            low = lower_neighbours(flat_e, r)
+            idx_e.append(flat_e + b * r3)
+            low_e.append(np.where(low == r3, b_n * r3, low + b * r3))  # outside the grid: the zero row
+            w_e.append(np.full(len(flat_e), 1.0 / (len(flat_e) * count), np.float32))
+            gt_e.append(targets.orientation.reshape(-1, 3)[flat_e])
+            gt_p.append(targets.points.reshape(-1, 3)[flat_e])
+    occ_logit = net.decode_occupancy(f_occ, t(np.concatenate(idx_o)))
+    bce_o = F.binary_cross_entropy_with_logits(occ_logit.float(), t(np.concatenate(gt_o)), reduction="none")
+    l_o = (bce_o * t(np.concatenate(w_o))).sum()
+    if idx_e:
+        idx, weight = t(np.concatenate(idx_e)), t(np.concatenate(w_e))
+        ori_logit = net.decode_orientation(f_ori, idx, t(np.concatenate(low_e)))
+        bce_e = F.binary_cross_entropy_with_logits(ori_logit.float(), t(np.concatenate(gt_e)), reduction="none")
+        l_e = (bce_e.sum(dim=1) * weight).sum() / 3.0
+        pnt = net.decode_point(f_pnt, idx).float()
+        l_p = ((pnt - t(np.concatenate(gt_p))).abs().sum(dim=1) * weight).sum()
+    else:  # no curves in this batch: only occupancy is learned
+        l_e = l_p = l_o.new_zeros(())
+    return {"loss": l_o + l_e + l_p, "occupancy": l_o, "orientation": l_e, "point": l_p}
+
+
+_PARTS = ("loss", "occupancy", "orientation", "point")
+
+
+def all_reduce_sum(tensors: List[torch.Tensor]) -> None:
+    """Sum ``tensors`` in place over the ranks of torch.distributed's default process group, as
+    one flat buffer (one collective per step; gloo on the CPU, NCCL on GPUs)."""
+    import torch.distributed as dist
+
+    flat = torch.cat([x.reshape(-1) for x in tensors])
+    dist.all_reduce(flat, op=dist.ReduceOp.SUM)
+    offset = 0
+    for x in tensors:
+        n = x.numel()
+        x.copy_(flat[offset: offset + n].view_as(x))
+        offset += n
 
 
 def _tensors(inputs: NetworkInputs, device: torch.device):
@@ -133,14 +193,49 @@ class TorchModel(Model):
             mask_e=np.asarray(mask_e, dtype=bool).reshape(r, r, r),
         )
 
+    #: Mixed precision (bf16 autocast of the forward pass) on CUDA; set by ``nervecore train --amp``.
+    amp: bool = False
+
+    def _autocast(self):
+        import contextlib
+
+        if not self.amp:
+            return contextlib.nullcontext()
+        if self.device.type != "cuda":
+            raise ValueError("mixed precision (--amp) needs the network on a CUDA device")
+        return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
+
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
         with torch_threads(torch, network_threads(training=True)):
             self.net.train()
             self.optimizer.zero_grad(set_to_none=False)
-            parts = losses(self.net, inputs, targets)
+            with self._autocast():
+                parts = losses(self.net, inputs, targets)
             parts["loss"].backward()
             self.optimizer.step()
             return {k: float(v.detach()) for k, v in parts.items()}
+
+    def _train_batch(self, batch: list, count: int, world_size: int) -> Dict[str, float]:
+        """One Adam step on this rank's ``batch`` of a global batch of ``count`` samples; with
+        ``world_size`` > 1 the gradients (and the reported losses) are summed over the ranks of
+        torch.distributed's default group by an explicit all-reduce after the backward pass
+        (what DistributedDataParallel does; its wrapper needs one ``forward``, this network has
+        an encoder and three decoders called separately)."""
+        with torch_threads(torch, network_threads(training=True)):
+            self.net.train()
+            opt = self.optimizer
+            opt.zero_grad(set_to_none=False)
+            if batch:
+                with self._autocast():
+                    parts = batch_losses(self.net, batch, count)
+                parts["loss"].backward()
+                values = torch.stack([parts[k].detach().float() for k in _PARTS])
+            else:  # a short last global batch left this rank nothing: it adds zero gradients
+                values = torch.zeros(len(_PARTS), device=self.device)
+            if world_size > 1:
+                all_reduce_sum([p.grad for p in self.net.parameters()] + [values])
+            opt.step()
+            return {k: float(v) for k, v in zip(_PARTS, values.cpu().tolist())}
 
     def _get_optimizer_state(self) -> Optional[Dict[str, np.ndarray]]:
         if self._optimizer is None:  # never stepped here: the loaded state, if any, unchanged

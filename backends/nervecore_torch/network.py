@@ -145,29 +145,39 @@ class Encoder(nn.Module):
         self.width = c
         self.reference = bool(reference)
 
-    def forward(self, features: torch.Tensor, cube: torch.Tensor, inverse_count: torch.Tensor, r: int) -> torch.Tensor:
-        """(N, k, F) neighbour inputs -> (r^3, C) cube features in C order."""
+    def forward(self, features: torch.Tensor, cube: torch.Tensor, inverse_count: torch.Tensor, r: int,
+                batch: int = 1) -> torch.Tensor:
+        """(N, k, F) neighbour inputs -> (batch * r^3, C) cube features in C order.
+
+        A batch of B clouds is their concatenated points, with cube indices of cloud b offset
+        by b r^3 and ``inverse_count`` (B r^3,) the concatenation of theirs; the convolutions
+        run on a (B, C, r, r, r) batch."""
         if self.reference or features.device.type != "cpu":
-            return self._forward_reference(features, cube, inverse_count, r)
+            return self._forward_reference(features, cube, inverse_count, r, batch)
         x = point_mlp_max(features, self.point.layers, self.slope)  # (N, C)
-        pooled = torch.zeros(r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
-        g = pooled.view(1, r, r, r, self.width).permute(0, 4, 1, 2, 3)  # (1, C, r, r, r), channels-last
+        pooled = torch.zeros(batch * r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
+        g = pooled.view(batch, r, r, r, self.width).permute(0, 4, 1, 2, 3)  # (B, C, r, r, r), channels-last
         for conv in self.conv:
             w = conv.weight.contiguous(memory_format=torch.channels_last_3d)
             g = F.leaky_relu(F.conv3d(g, w, conv.bias, padding=1), self.slope, inplace=True)
-        return g.permute(0, 2, 3, 4, 1).reshape(r**3, self.width)
+        return g.permute(0, 2, 3, 4, 1).reshape(batch * r**3, self.width)
 
-    def _forward_reference(self, features, cube, inverse_count, r: int) -> torch.Tensor:
+    def _forward_reference(self, features, cube, inverse_count, r: int, batch: int = 1) -> torch.Tensor:
         """The plain autograd form of :meth:`forward` (what the fast form is tested against)."""
         n, k, f = features.shape
         # 2-D rows, so every Linear output is a fresh tensor (in-place activations on the
         # 3-D views a Linear would return cost autograd a copy of each activation).
         x = self.point(features.reshape(n * k, f)).reshape(n, k, self.width).amax(dim=1)  # (N, C)
-        pooled = torch.zeros(r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
-        g = pooled.t().reshape(1, self.width, r, r, r)
+        pooled = torch.zeros(batch * r**3, self.width, dtype=x.dtype, device=x.device).index_add_(0, cube, x) * inverse_count[:, None]
+        if batch == 1:
+            g = pooled.t().reshape(1, self.width, r, r, r)
+        else:
+            g = pooled.view(batch, r**3, self.width).permute(0, 2, 1).reshape(batch, self.width, r, r, r)
         for conv in self.conv:
             g = F.leaky_relu(conv(g), self.slope, inplace=True)
-        return g.reshape(self.width, r**3).t()
+        if batch == 1:
+            return g.reshape(self.width, r**3).t()
+        return g.reshape(batch, self.width, r**3).permute(0, 2, 1).reshape(batch * r**3, self.width)
 
 
 class NerveNet(nn.Module):
@@ -182,10 +192,11 @@ class NerveNet(nn.Module):
         self.orientation = MLP([2 * c] + [c] * (n - 1) + [1], slope, False)
         self.point = MLP([c] + [c] * (n - 1) + [3], slope, False)
 
-    def encode(self, features, cube, inverse_count) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Cube features (r^3, C) for the occupancy, orientation and point decoders."""
+    def encode(self, features, cube, inverse_count, batch: int = 1) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Cube features (batch * r^3, C) for the occupancy, orientation and point decoders
+        (see :meth:`Encoder.forward` for a batch)."""
         r = self.config.resolution
-        feats = [enc(features, cube, inverse_count, r) for enc in self.encoders]
+        feats = [enc(features, cube, inverse_count, r, batch) for enc in self.encoders]
         return (feats[0], feats[0], feats[0]) if len(feats) == 1 else tuple(feats)
 
     def decode_occupancy(self, feat: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
