@@ -554,6 +554,7 @@ class Model:
         self.epoch_step = 0  # steps done in the current, unfinished epoch (mid-epoch checkpoints)
         self.ema: Optional[Dict[str, np.ndarray]] = None  # exponential moving average of the weights
         self.ema_decay = 0.0
+        self.warmup = 0  # steps of linear learning-rate warm-up (0: none); see lr_scale
         self._build(weights if weights is not None else init_weights(config, self.seed))
 
     # -- backend hooks ---------------------------------------------------------------
@@ -796,6 +797,13 @@ class Model:
         batch: this rank's ``batch`` of (NetworkInputs, Targets) pairs, summed over the
         ``world_size`` ranks by the backend. Returns the global batch's mean losses."""
         raise NotImplementedError(f"the {self.backend} backend trains at batch size 1 only")
+
+    def lr_scale(self) -> float:
+        """The learning rate of the next step as a fraction of ``config.learning_rate``: a linear
+        ramp ``(steps_trained + 1) / warmup`` over the first ``warmup`` steps, then 1."""
+        if self.warmup <= 0:
+            return 1.0
+        return min(1.0, (self.steps_trained + 1) / float(self.warmup))
 
     def _update_ema(self) -> None:
         w = self._get_weights()

@@ -94,7 +94,7 @@ def _optimizer(config: ModelConfig) -> optax.GradientTransformation:
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def _train_step(params, opt_state, batch, config: ModelConfig):
+def _train_step(params, opt_state, batch, scale, config: ModelConfig):
     _TRACES["train_step"] += 1
 
     def loss_fn(p):
@@ -103,11 +103,12 @@ def _train_step(params, opt_state, batch, config: ModelConfig):
 
     (_, parts), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
     updates, opt_state = _optimizer(config).update(grads, opt_state, params)
+    updates = jax.tree_util.tree_map(lambda u: u * scale, updates)  # warm-up: Adam's step is linear in lr
     return optax.apply_updates(params, updates), opt_state, parts
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def _train_batch_step(params, opt_state, batch, weight, config: ModelConfig):
+def _train_batch_step(params, opt_state, batch, weight, scale, config: ModelConfig):
     """One Adam step on a stacked batch (leading axis B): the loss is ``sum_b weight[b] *
     loss_b`` (weight 1/count for real samples, 0 for padding). With the batch sharded over a
     mesh's data axis and the parameters replicated, XLA sums the gradients over devices."""
@@ -120,6 +121,7 @@ def _train_batch_step(params, opt_state, batch, weight, config: ModelConfig):
 
     (_, parts), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
     updates, opt_state = _optimizer(config).update(grads, opt_state, params)
+    updates = jax.tree_util.tree_map(lambda u: u * scale, updates)  # warm-up: Adam's step is linear in lr
     return optax.apply_updates(params, updates), opt_state, parts
 
 
@@ -301,12 +303,14 @@ class JaxModel(Model):
             stacked = jax.device_put(stacked, data)
             weight = jax.device_put(weight, data)
             params, opt_state = jax.device_put((params, opt_state), same)
-        self.params, self._opt_state, parts = _train_batch_step(params, opt_state, stacked, weight, config=self.config)
+        self.params, self._opt_state, parts = _train_batch_step(params, opt_state, stacked, weight,
+                                                                  np.float32(self.lr_scale()), config=self.config)
         return {k: float(v) for k, v in parts.items()}
 
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
         batch = self._batch(inputs, targets)
-        self.params, self._opt_state, parts = _train_step(self.params, self._optimizer_state(), batch, config=self.config)
+        self.params, self._opt_state, parts = _train_step(self.params, self._optimizer_state(), batch,
+                                                           np.float32(self.lr_scale()), config=self.config)
         return {k: float(v) for k, v in parts.items()}
 
     # -- Adam state in the shared names ---------------------------------------------------

@@ -205,6 +205,11 @@ class TorchModel(Model):
             raise ValueError("mixed precision (--amp) needs the network on a CUDA device")
         return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
 
+    def _set_lr(self) -> None:
+        lr = self.config.learning_rate * self.lr_scale()
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
     def _train_step(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, float]:
         with torch_threads(torch, network_threads(training=True)):
             self.net.train()
@@ -212,6 +217,7 @@ class TorchModel(Model):
             with self._autocast():
                 parts = losses(self.net, inputs, targets)
             parts["loss"].backward()
+            self._set_lr()
             self.optimizer.step()
             return {k: float(v.detach()) for k, v in parts.items()}
 
@@ -234,6 +240,7 @@ class TorchModel(Model):
                 values = torch.zeros(len(_PARTS), device=self.device)
             if world_size > 1:
                 all_reduce_sum([p.grad for p in self.net.parameters()] + [values])
+            self._set_lr()
             opt.step()
             return {k: float(v) for k, v in zip(_PARTS, values.cpu().tolist())}
 

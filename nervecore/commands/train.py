@@ -17,12 +17,23 @@ shuffled epoch exactly), ``model.npz``, ``ema.npz`` with ``--ema``, and a ``log.
 ``mean_steps`` steps; no validation), prints how to resume and exits 0. A step that ends an
 epoch finishes it first (checkpoint, validation, row). ``--device cuda`` trains the torch
 backend on a GPU; the files are the same as on the CPU.
+
+Scaling out: ``--batch-size B`` trains on B shapes per step and rank (the loss is the mean of
+the per-shape losses); ``torchrun --nproc_per_node N -m nervecore train ...`` (or ``--devices N``,
+which launches it) trains torch data-parallel on N ranks (gloo on the CPU, NCCL with ``--device
+cuda``; each rank reads its own shard of every global batch of N * B shapes; rank 0 alone writes
+the run's files and validates); ``--backend jax --devices N`` shards each batch over N JAX
+devices. Learning-rate rule for a global batch G = N * B: scale ``--lr`` linearly (lr * G) with
+``--warmup`` steps (e.g. 100) of linear ramp, or by sqrt(G) without warm-up; the default rate
+is the batch-1 one and is not changed for you. ``--workers W`` prepares inputs (kNN, pooling
+indices, GT encoding) in W processes ahead of the network step; results do not depend on W.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -98,9 +109,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "checkpoint to --resume from (mid-epoch, exactly) and a partial log row; exit 0")
     p.add_argument("--device", default="cpu", metavar="DEV",
                    help="torch backend: where the network trains, cpu (default), cuda or cuda:N")
+    p.add_argument("--batch-size", dest="batch_size", type=int, default=None, metavar="B",
+                   help="shapes per step and rank (default 1, or the resumed run's); the loss is the mean of the "
+                        "per-shape losses. LR rule for a global batch G = ranks x B: --lr 5e-4*G with --warmup "
+                        "~100 steps (linear), or 5e-4*sqrt(G) without warm-up")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="data-parallel over N devices: torch launches N torchrun ranks on this machine (gloo on "
+                        "the CPU, NCCL with --device cuda; several machines: run torchrun yourself with its "
+                        "--nnodes/--rdzv-endpoint flags); jax shards each batch over N devices (a Mesh with a data "
+                        "axis; on the CPU, N forced host devices)")
+    p.add_argument("--warmup", type=int, default=None, metavar="STEPS",
+                   help="ramp the learning rate linearly up to --lr over the first STEPS steps (default 0: none, "
+                        "or the resumed run's)")
+    p.add_argument("--workers", type=int, default=0, metavar="W",
+                   help="prepare inputs (loading, kNN, pooling indices, GT encoding) in W processes ahead of the "
+                        "network step (default 0: in the training process); the results do not depend on W")
+    p.add_argument("--amp", action="store_true",
+                   help="mixed precision: bf16 autocast of the torch forward pass; needs --device cuda")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_threads_option(p)
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, _parser=p)
 
 
 _AUGMENTS = ("none", "scan", "symmetry")
@@ -269,13 +297,41 @@ def run(args: argparse.Namespace) -> int:
     from nervecore.data import Dataset
     from nervecore.model import create_model, load_model
 
+    from nervecore import distributed
+
     started = _clock()
+    w = distributed.world()
+    if args.devices is not None and args.devices < 1:
+        raise UsageError(f"--devices must be at least 1, got {args.devices}")
+    if args.backend == "torch" and (args.devices or 1) > 1 and not w.distributed:
+        return distributed.launch(args.devices, ["train"] + distributed.argv_of(args._parser, args, drop=("devices",)))
+    if w.distributed and args.backend != "torch":
+        raise UsageError(f"torchrun ranks train the torch backend; --backend {args.backend} runs data parallel "
+                         "in one process with --devices N")
+    if args.batch_size is not None and args.batch_size < 1:
+        raise UsageError(f"--batch-size must be at least 1, got {args.batch_size}")
+    if args.warmup is not None and args.warmup < 0:
+        raise UsageError(f"--warmup must be >= 0, got {args.warmup}")
+    if args.workers < 0:
+        raise UsageError(f"--workers must be >= 0, got {args.workers}")
+    if args.workers and args.cache:
+        raise UsageError("--workers prepares every shape anew each epoch; --cache prepares each once: pick one")
+    if args.amp and args.backend != "torch":
+        raise UsageError(f"--amp is for the torch backend (--backend {args.backend})")
+    if args.amp and args.device == "cpu":
+        raise UsageError("--amp needs CUDA: pass --device cuda (mixed precision on the CPU is not supported)")
+    if args.backend == "jax" and (args.devices or 1) > 1 and "jax" not in sys.modules:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if "xla_force_host_platform_device_count" not in flags:  # CPU: N host devices (GPUs are unaffected)
+            os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={args.devices}".strip()
     if args.epochs < 1:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes must be positive, got {args.max_minutes}")
     deadline = None if args.max_minutes is None else started + 60.0 * args.max_minutes
     set_threads(args.threads)
+    if w.distributed and args.device == "cuda":
+        args.device = f"cuda:{w.local_rank}"
     _check_device(args)
     out = Path(args.out)
     ckpt, final, log, cfg_path = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl", out / "config.json"
@@ -315,14 +371,28 @@ def run(args: argparse.Namespace) -> int:
             model = _init_model(args, arch)
         else:
             model = create_model(args.backend, seed=args.seed, **arch)
+    previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
+    ranks = w.size if w.distributed else (args.devices or 1)
+    if args.batch_size is None:
+        args.batch_size = int(previous.get("batch_size", 1) * previous.get("ranks", 1)) // ranks if args.resume else 1
+        args.batch_size = max(1, args.batch_size)
+    if args.warmup is None:
+        args.warmup = int(previous.get("warmup", 0))
+    global_batch = args.batch_size * ranks
+    if args.resume and model.epoch_step and global_batch != previous.get("batch_size", 1) * previous.get("ranks", 1):
+        raise UsageError(f"--resume: the checkpoint stopped inside an epoch at global batch "
+                         f"{previous.get('batch_size', 1) * previous.get('ranks', 1)}; continue it with the same "
+                         f"global batch (ranks x --batch-size), not {ranks} x {args.batch_size}")
+    model.warmup = args.warmup
+    if not args.resume and w.main:
         out.mkdir(parents=True, exist_ok=True)
         _write_json(cfg_path, {
             "backend": args.backend, "seed": args.seed, "data": str(data), "shapes": len(dataset),
             "augment": args.augment or "none",
             "validation": str(val_dir) if val_dir else None, "model": model.config.to_dict(),
             "init": str(args.init) if args.init else None, "ema": args.ema,
+            "batch_size": args.batch_size, "ranks": ranks, "warmup": args.warmup,
         })
-    previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
     if args.augment is None:  # a resumed run keeps its augmentation
         args.augment = previous.get("augment") or "none"
     if args.ema is None:
@@ -341,28 +411,54 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--augment {args.augment} draws new variations every epoch; it cannot be combined with --cache")
         # Model.fit calls dataset.set_epoch before every epoch: new, reproducible variations.
         dataset.augment = make_augment(args.augment, model.config.resolution)
-    val_shapes = load_validation(val_dir, args.val_limit) if val_dir else []
+    val_shapes = load_validation(val_dir, args.val_limit) if val_dir and w.main else []
     if args.device != "cpu":
         model.to(args.device)
+    if args.amp:
+        model.amp = True
+    if args.backend == "jax" and (args.devices or 1) > 1:
+        try:
+            model.set_devices(args.devices)
+        except ValueError as exc:
+            raise UsageError(f"--devices {args.devices}: {exc}") from None
+    distributed.init(w, args.device)
+    distributed.barrier(w)  # every rank has read the run's files before rank 0 writes any
+    args.quiet = args.quiet or not w.main
+    steps_per_epoch = math.ceil(len(dataset) / global_batch)
     if not args.quiet:
-        print(f"training {model!r} on {len(dataset)} shapes from {data}; "
+        print(f"training {model!r} on {len(dataset)} shapes from {data}, global batch {global_batch} "
+              f"({ranks} x {args.batch_size}); "
               f"validation: {f'{len(val_shapes)} shapes from {val_dir}' if val_shapes else 'none'}", file=sys.stderr)
+    try:
+        return _train(args, model, dataset, val_shapes, w, deadline, started, steps_per_epoch, ranks)
+    finally:
+        distributed.finish(w)
+
+
+def _train(args, model, dataset, val_shapes, w, deadline, started, steps_per_epoch: int, ranks: int) -> int:
+    """The epochs of a run (every rank); rank 0 writes the files and validates."""
+    from nervecore import distributed
+
+    out = Path(args.out)
+    ckpt, final, log = out / "checkpoint.npz", out / "model.npz", out / "log.jsonl"
+    ema_path = out / "ema.npz"
+    fit_batch = args.batch_size * (ranks if args.backend == "jax" else 1)
 
     cache = {} if args.cache else None
     samples = _Cached(dataset, model, cache) if cache is not None else dataset
     while model.epochs_trained < args.epochs:
         epoch = model.epochs_trained + 1
         start_step = model.epoch_step
-        bar = _Progress(len(dataset), f"epoch {epoch}/{args.epochs}", not args.quiet, initial=start_step)
+        bar = _Progress(steps_per_epoch, f"epoch {epoch}/{args.epochs}", not args.quiet, initial=start_step)
         parts: List[Dict[str, float]] = []
 
         def progress(step, total, p, bar=bar, parts=parts):
             parts.append(p)
             bar.update(p)
             if step < (total or step + 1):  # inside the epoch
-                if deadline is not None and _clock() >= deadline:
+                if deadline is not None and distributed.any_rank(w, _clock() >= deadline):
                     raise _Stop
-                if args.checkpoint_every and step % args.checkpoint_every == 0:
+                if args.checkpoint_every and step % args.checkpoint_every == 0 and w.main:
                     model.save(ckpt, optimizer=True)
                     if args.ema:
                         model.save_ema(ema_path)
@@ -370,11 +466,16 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         stopped = False
         try:
-            model.fit(samples, epochs=1, progress=progress, ema_decay=args.ema or None)
+            model.fit(samples, epochs=1, progress=progress, ema_decay=args.ema or None, batch_size=fit_batch,
+                      rank=w.rank, world_size=w.size, workers=args.workers)
         except _Stop:
             stopped = True
         finally:
             bar.close()
+        if not w.main:  # the other ranks only train
+            if stopped:
+                return 0
+            continue
         row = _loss_row(log, epoch, start_step, parts, time.perf_counter() - t0)
         row["steps"] = model.steps_trained
         if stopped:
@@ -385,7 +486,7 @@ def run(args: argparse.Namespace) -> int:
             model.save_ema(ema_path)
         if stopped:  # (curves.png plots whole epochs only)
             _append_log(log, row)
-            return _stopped(args, model, final, f"at epoch {epoch}, step {model.epoch_step}/{len(dataset)}", started)
+            return _stopped(args, model, final, f"at epoch {epoch}, step {model.epoch_step}/{steps_per_epoch}", started)
         if args.keep_epochs:
             model.save(out / f"model-e{epoch:03d}.npz")
             if args.ema:
@@ -404,7 +505,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
         if deadline is not None and model.epochs_trained < args.epochs and _clock() >= deadline:
             return _stopped(args, model, final, f"after epoch {epoch}", started)
-    print(final)
+    if w.main:
+        print(final)
     return 0
 
 
