@@ -20,6 +20,7 @@ from pathlib import Path
 
 _EPILOG = """examples:
   nervecore dataset build --source synthetic --count 1000 --out data/synth --workers 2 --seed 0
+  nervecore dataset build --source synthetic --count 100000 --out /shared/synth --scheduler tcp://head:8786
   nervecore dataset build --source warehouse --count 600 --seed 1000 --out data/warehouse
   nervecore dataset build --source abc ~/abc/chunk0000 --out data/abc
   nervecore dataset build --source step parts/ --out data/step --points 16384
@@ -42,6 +43,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=int, default=0,
                    help="first seed of synthetic or warehouse parts; point-sampling seed otherwise")
     b.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    b.add_argument("--scheduler", default=None, metavar="SPEC",
+                   help="build on a Dask cluster: local:N (a LocalCluster of N worker processes) or a scheduler "
+                        "address (tcp://host:8786; --out must then be a folder every worker can write). Workers "
+                        "write the shapes, this process the manifest; needs nervecore[distributed]")
     b.add_argument("--points", type=int, default=32768, help="points per shape (default 32768)")
     # the same value as nervecore.data.brep.DEFAULT_SHARP_ANGLE (a test checks), kept literal so
     # building the parser imports no data code
@@ -94,8 +99,24 @@ def run_build(args: argparse.Namespace) -> int:
         raise UsageError(f"--source {kind} needs an input directory: --source {kind} DIR")
     if args.points < 64:
         raise UsageError(f"--points must be at least 64, got {args.points}")
-    report = build(kind, args.out, input_dir=input_dir, count=args.count, seed=args.seed, workers=args.workers,
+    options = dict(input_dir=input_dir, count=args.count, seed=args.seed, workers=args.workers,
                    n_points=args.points, sharp_angle=args.sharp_angle, progress=not args.quiet)
+    if args.scheduler is None:
+        report = build(kind, args.out, **options)
+    else:
+        from nervecore.cluster import dask_client, parse_scheduler
+        from nervecore.data.dataset import check_resume, dask_mapper, read_manifest
+
+        parse_scheduler(args.scheduler)  # a bad spec is a usage error before anything starts
+        if args.workers != 1:
+            raise UsageError("--workers is for a local build; with --scheduler the cluster's workers build")
+        out = Path(args.out)
+        if out.is_dir():  # refuse a resume with other options before starting a cluster
+            params = {"source": kind, "input_dir": None if input_dir is None else str(input_dir),
+                      "seed": args.seed, "n_points": args.points, "sharp_angle": args.sharp_angle}
+            check_resume(out, read_manifest(out).get("params"), params)
+        with dask_client(args.scheduler) as client:
+            report = build(kind, out, mapper=dask_mapper(client), **options)
     secs = sorted(report.seconds)
     timing = f", median {secs[len(secs) // 2]:.2f} s per shape" if secs else ""
     print(f"{args.out}: built {len(report.built)}, already there {len(report.skipped)}, "
@@ -109,13 +130,14 @@ def run_info(args: argparse.Namespace) -> int:
     root = Path(args.dir)
     if root.is_file():
         return _info_shard(root)
+    from nervecore.data.dataset import JOURNAL, read_manifest
+
     manifest = root / "manifest.json"
     if not manifest.is_file():
         raise FileNotFoundError(f"{manifest}: no such file (not a built data set?)")
-    try:
-        doc = json.loads(manifest.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{manifest}: not valid JSON ({exc})") from exc
+    doc = _checked_manifest(manifest)
+    if (root / JOURNAL).is_file():  # a build was killed or is running: its finished shapes count too
+        doc = read_manifest(root)
     samples = doc.get("samples", [])
     kinds: Counter = Counter()
     for s in samples:
@@ -128,6 +150,31 @@ def run_info(args: argparse.Namespace) -> int:
     if total:
         print("kinds: " + ", ".join(f"{k} {100 * v / total:.1f}%" for k, v in kinds.most_common()))
     return 0
+
+
+def _checked_manifest(path: Path) -> dict:
+    """The manifest's JSON, or a one-line ValueError saying what is malformed."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid JSON ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: malformed manifest (a JSON {type(doc).__name__}, not an object)")
+    samples, failed = doc.get("samples", []), doc.get("failed", [])
+    if not isinstance(samples, list) or not isinstance(failed, list):
+        raise ValueError(f"{path}: malformed manifest ('samples' and 'failed' must be lists)")
+    if not isinstance(doc.get("params", {}), dict):
+        raise ValueError(f"{path}: malformed manifest ('params' must be an object)")
+    for i, s in enumerate(samples):
+        if not isinstance(s, dict):
+            raise ValueError(f"{path}: malformed manifest (sample {i} is not an object)")
+        n = s.get("num_curves", 0)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise ValueError(f"{path}: malformed manifest (sample {i}: num_curves {n!r} is not a count)")
+        kinds = s.get("kinds", {})
+        if not isinstance(kinds, dict) or not all(isinstance(v, int) and not isinstance(v, bool) for v in kinds.values()):
+            raise ValueError(f"{path}: malformed manifest (sample {i}: kinds must map curve kinds to counts)")
+    return doc
 
 
 def _info_shard(path: Path) -> int:

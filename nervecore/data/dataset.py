@@ -1,9 +1,17 @@
 """Dataset builds (one compressed .npz per shape plus a manifest) and the :class:`Dataset` reader.
 
 A build is a plain map of :func:`build_one` over :func:`plan`'s work items, so any ``map``
-(the builtin, a process pool, a distributed engine's) can run it. It is resumable: a
-shape whose file exists is skipped (files are written atomically, so an existing file is
-complete). A bad input never aborts the build; it is listed under ``failed`` in the manifest.
+(the builtin, a process pool, a Dask cluster's: :func:`dask_mapper`) can run it; the workers
+write the shape files, the calling process alone the manifest. It is resumable: a shape whose
+file exists is skipped (files are written atomically, so an existing file is complete). A bad
+input never aborts the build; it is listed under ``failed`` in the manifest.
+
+Each record is appended to ``manifest.journal.jsonl`` (flushed to disk) as its shape finishes,
+so a killed build loses none: the next run (or ``dataset info``) merges the journal, and a
+shape file without any record gets one read back from the file. ``manifest.json`` is written
+when a build starts (with its options) and when it ends (the journal is then folded in and
+removed). A resume with other options (source, input, seed, points, sharp angle) is refused
+with a message naming the option: it would mix shapes of two builds.
 
 :class:`Dataset` iterates the samples of a build (or any sample files) and encodes the
 ground-truth :class:`~nervecore.grid.NerveGrid` on the fly at a chosen resolution.
@@ -13,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import sys
 import time
 from collections import Counter
@@ -28,10 +37,15 @@ from .augment import Normalize
 from .brep import DEFAULT_SHARP_ANGLE
 from .shape import Shape
 
-__all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build"]
+__all__ = ["SOURCES", "BuildItem", "BuildReport", "Sample", "Dataset", "plan", "build_one", "build", "dask_mapper",
+           "read_manifest", "check_resume"]
 
 SOURCES = ("synthetic", "abc", "step", "warehouse")
 MANIFEST = "manifest.json"
+JOURNAL = "manifest.journal.jsonl"
+# build option -> how the command line spells it (a resume must not change any of them)
+_FIXED = {"source": "--source", "input_dir": "--source DIR/--input", "seed": "--seed", "n_points": "--points",
+          "sharp_angle": "--sharp-angle"}
 
 
 @dataclass(frozen=True)
@@ -174,8 +188,11 @@ def build(source: str, out, input_dir=None, count: Optional[int] = None, seed: i
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a directory")
     items = plan(source, input_dir=input_dir, count=count, seed=seed)
+    params = {"source": source, "input_dir": None if input_dir is None else str(input_dir), "count": count,
+              "seed": seed, "n_points": n_points, "sharp_angle": sharp_angle}
+    previous = read_manifest(out) if out.is_dir() else {}
+    check_resume(out, previous.get("params"), params)
     out.mkdir(parents=True, exist_ok=True)
-    previous = _read_manifest(out)
     report = BuildReport(out=out)
     todo = []
     for item in items:
@@ -194,12 +211,15 @@ def build(source: str, out, input_dir=None, count: Optional[int] = None, seed: i
             mapper = functools.partial(pool.imap_unordered, chunksize=1)
         else:
             mapper = map
-    params = {"source": source, "input_dir": None if input_dir is None else str(input_dir), "count": count,
-              "seed": seed, "n_points": n_points, "sharp_angle": sharp_angle}
+    _write_manifest(out, params, items, BuildReport(out=out), previous)  # the options, before any shape
     try:
-        for record in mapper(fn, todo):
-            (report.built if record["status"] == "built" else report.failed).append(record)
-            bar.update(record["name"])
+        with open(out / JOURNAL, "a", encoding="utf-8") as journal:
+            for record in mapper(fn, todo):
+                journal.write(json.dumps(record, sort_keys=True) + "\n")
+                journal.flush()
+                os.fsync(journal.fileno())
+                (report.built if record["status"] == "built" else report.failed).append(record)
+                bar.update(record["name"])
     finally:
         bar.close()
         if pool is not None:
@@ -209,19 +229,87 @@ def build(source: str, out, input_dir=None, count: Optional[int] = None, seed: i
     return report
 
 
+def dask_mapper(client) -> Callable:
+    """A ``mapper`` for :func:`build` that runs every item on a Dask cluster (``client`` a
+    ``distributed.Client``, e.g. from :func:`nervecore.cluster.dask_client`) and yields the
+    records as the shapes finish (their files are written by the workers)."""
+
+    def mapper(fn, items):
+        from distributed import as_completed
+
+        futures = client.map(fn, list(items), pure=False)
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            client.cancel(futures)
+
+    return mapper
+
+
+def check_resume(out: Path, old: Optional[dict], new: dict) -> None:
+    """ValueError naming the first option that differs from the build already in ``out``."""
+    if not isinstance(old, dict):
+        return
+    for key, flag in _FIXED.items():
+        same = old.get(key) == new[key]
+        if key == "input_dir" and old.get(key) and new[key]:
+            same = Path(old[key]).resolve() == Path(new[key]).resolve()
+        if key in old and not same:
+            raise ValueError(f"{out}: built with {flag} {old[key]}, this run asks for {new[key]}; resuming "
+                             f"with other options would mix two builds (use the same options or another --out)")
+
+
+def read_manifest(out: Path) -> dict:
+    """The manifest of ``out`` with the records of its journal (a killed build's) merged in;
+    {} without either. A damaged manifest reads as {} (it is rebuilt from the journal and files)."""
+    doc = _read_manifest(out)
+    journal = out / JOURNAL
+    if not journal.is_file():
+        return doc
+    records = {}
+    for line in journal.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a kill
+        if isinstance(rec, dict) and isinstance(rec.get("name"), str):
+            records[rec["name"]] = rec
+    samples = [r for r in doc.get("samples", []) if isinstance(r, dict) and r.get("name") not in records]
+    samples += [r for r in records.values() if r.get("status") == "built"]
+    failed = [r for r in doc.get("failed", []) if isinstance(r, dict) and r.get("name") not in records]
+    failed += [r for r in records.values() if r.get("status") == "failed"]
+    return {**doc, "samples": samples, "num_samples": len(samples), "failed": failed}
+
+
 def _read_manifest(out: Path) -> dict:
     path = out / MANIFEST
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError):
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return {}  # a damaged manifest is rebuilt from the files
+    return doc if isinstance(doc, dict) else {}
+
+
+def _record_from_file(path: Path) -> dict:
+    """The manifest record of a shape file that has none (a build killed after writing it)."""
+    from .readers import load_sample
+
+    try:
+        shape = load_sample(path)
+    except (OSError, ValueError) as exc:
+        return {"name": path.stem, "status": "built", "file": path.name, "error": f"unreadable: {exc}"}
+    return {"name": path.stem, "status": "built", "file": path.name, "num_points": shape.num_points,
+            "num_curves": shape.num_curves, "kinds": dict(sorted(Counter(shape.kinds).items())),
+            "family": shape.meta.get("family"), **({"part": shape.meta["part"]} if "part" in shape.meta else {}),
+            **{k: shape.meta[k] for k in ("rejected_edges", "faces") if k in shape.meta}}
 
 
 def _write_manifest(out: Path, params: dict, items: Sequence[BuildItem], report: BuildReport, previous: dict) -> None:
     """Merge this run's records with the previous manifest's; order follows the plan."""
-    old = {r["name"]: r for r in previous.get("samples", [])}
+    old = {r["name"]: r for r in previous.get("samples", []) if isinstance(r, dict) and isinstance(r.get("name"), str)}
     new = {r["name"]: r for r in report.built}
     failed = {r["name"]: r for r in report.failed}
     samples = []
@@ -230,13 +318,14 @@ def _write_manifest(out: Path, params: dict, items: Sequence[BuildItem], report:
         if name in new:
             samples.append(new[name])
         elif (out / f"{name}.npz").is_file():
-            samples.append(old.get(name, {"name": name, "status": "built", "file": f"{name}.npz"}))
+            samples.append(old[name] if name in old else _record_from_file(out / f"{name}.npz"))
     doc = {"format": "nervecore-dataset", "version": 1, "params": params,
            "num_samples": len(samples), "samples": samples,
            "failed": [failed[n] for n in (it.name for it in items) if n in failed]}
     with atomic_write(out / MANIFEST, "w") as fh:
         json.dump(doc, fh, indent=1)
         fh.write("\n")
+    (out / JOURNAL).unlink(missing_ok=True)  # its records (read into ``previous``, or this run's) are in the manifest
 
 
 class _progress:
