@@ -472,8 +472,10 @@ def _train(args, model, dataset, val_shapes, w, deadline, started, steps_per_epo
             stopped = True
         finally:
             bar.close()
+        # the time limit after a whole epoch (and rank 0's validation), decided by all ranks together
+        limit = not stopped and deadline is not None and model.epochs_trained < args.epochs
         if not w.main:  # the other ranks only train
-            if stopped:
+            if stopped or (limit and distributed.any_rank(w, _clock() >= deadline)):
                 return 0
             continue
         row = _loss_row(log, epoch, start_step, parts, time.perf_counter() - t0)
@@ -503,7 +505,7 @@ def _train(args, model, dataset, val_shapes, w, deadline, started, steps_per_epo
             keys = ("R_o", "P_o", "C_e", "D_p", "CD", "HD", "pwl_cd", "pwl_hd", "param_cd", "param_hd")
             extra = "".join(f" {k} {fmt(v[k])}" for k in keys if k in v) if v else ""
             print(f"epoch {epoch}: loss {row['loss']:.4f}{extra}", file=sys.stderr)
-        if deadline is not None and model.epochs_trained < args.epochs and _clock() >= deadline:
+        if limit and distributed.any_rank(w, _clock() >= deadline):
             return _stopped(args, model, final, f"after epoch {epoch}", started)
     if w.main:
         print(final)
