@@ -109,9 +109,14 @@ def test_ddp_two_ranks_equal_one_process_and_resume_continues(data, tmp_path):
 
 
 _JAX_DEVICES = r"""
-import sys, numpy as np
+import json, sys, numpy as np
 sys.path.insert(0, sys.argv[1])
 from tests.shapes import box_shape
+from nervecore.cli import main
+# the CLI asks for 2 forced host devices itself (JAX not imported yet)
+assert main(["train", "--backend", "jax", "--devices", "2", "--batch-size", "2", "--data", sys.argv[2], "--out",
+             sys.argv[3], "--epochs", "1", "--resolution", "8", "--width", "4", "--val", "none", "--quiet"]) == 0
+assert json.loads(open(sys.argv[3] + "/log.jsonl").readline())["steps"] == 2  # 5 shapes, global batch 4
 from nervecore.model import create_model
 import jax
 assert len(jax.devices()) == 2, jax.devices()
@@ -129,10 +134,13 @@ assert d < 1e-5 and dt < 1e-5, (d, dt)
 """
 
 
-def test_jax_two_host_devices_equal_one_device():
+def test_jax_two_host_devices_equal_one_device(data, tmp_path):
+    """``train --backend jax --devices 2`` runs on 2 forced host devices; the same batches on 1 or 2
+    devices (and torch) give the same weights."""
     pytest.importorskip("jax")
-    env = dict(_env(), XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT)], env=env, capture_output=True, text=True)
+    env = {k: v for k, v in _env().items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT), str(data), str(tmp_path / "run")], env=env,
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
 
 

@@ -237,7 +237,7 @@ class _Progress:
             try:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=total, desc=desc, unit="shape", leave=True, file=sys.stderr, initial=initial)
+                self.bar = tqdm(total=total, desc=desc, unit="step", leave=True, file=sys.stderr, initial=initial)
             except ImportError:
                 pass
 
@@ -251,7 +251,7 @@ class _Progress:
             return
         rate = self.n / max(time.perf_counter() - self.t0, 1e-9)
         total = f"/{self.total}" if self.total else ""
-        print(f"\r{self.desc} {self.n}{total} loss {parts['loss']:.4f} ({rate:.1f} shapes/s)",
+        print(f"\r{self.desc} {self.n}{total} loss {parts['loss']:.4f} ({rate:.1f} steps/s)",
               end="", file=sys.stderr, flush=True)
 
     def close(self) -> None:

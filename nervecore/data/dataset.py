@@ -464,12 +464,13 @@ class Dataset:
 
 
 def _dataset_files(root: Path) -> List[Path]:
-    manifest = root / MANIFEST
-    if manifest.is_file():
+    """The manifest's shape files (with a killed build's journalled ones), else every ``*.npz``."""
+    if (root / MANIFEST).is_file():
         try:
-            doc = json.loads(manifest.read_text(encoding="utf-8"))
-            files = [root / r["file"] for r in doc.get("samples", []) if "file" in r]
-            return [p for p in files if p.is_file()]
-        except (OSError, json.JSONDecodeError, KeyError, TypeError):
+            doc = read_manifest(root)
+            if isinstance(doc.get("samples"), list):
+                files = [root / r["file"] for r in doc["samples"] if isinstance(r, dict) and isinstance(r.get("file"), str)]
+                return [p for p in files if p.is_file()]
+        except (OSError, KeyError, TypeError, ValueError):
             pass
     return sorted(p for p in root.glob("*.npz") if p.is_file())
