@@ -56,6 +56,10 @@ def init(w: World, device: str) -> None:
     import torch.distributed as dist
 
     if w.distributed and not dist.is_initialized():
+        if device.startswith("cuda"):
+            import torch
+
+            torch.cuda.set_device(device)  # NCCL's collectives (and barriers) on this rank's GPU
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
 
 
