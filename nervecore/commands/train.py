@@ -384,6 +384,10 @@ def run(args: argparse.Namespace) -> int:
                          f"{previous.get('batch_size', 1) * previous.get('ranks', 1)}; continue it with the same "
                          f"global batch (ranks x --batch-size), not {ranks} x {args.batch_size}")
     model.warmup = args.warmup
+    now = {"batch_size": args.batch_size, "ranks": ranks, "warmup": args.warmup}
+    if args.resume and w.main and previous and any(previous.get(k, d) != now[k] for k, d in
+                                                   (("batch_size", 1), ("ranks", 1), ("warmup", 0))):
+        _write_json(cfg_path, {**previous, **now})  # an epoch boundary: the run goes on at the new batch
     if not args.resume and w.main:
         out.mkdir(parents=True, exist_ok=True)
         _write_json(cfg_path, {
