@@ -130,3 +130,11 @@ def test_info_on_a_malformed_manifest_is_one_line(tmp_path, capsys, text, what):
     assert main(["dataset", "info", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and what in err and "manifest.json" in err
+
+
+@pytest.mark.parametrize("spec", ["local:0", "local", ""])
+def test_bad_scheduler_is_a_usage_error(tmp_path, capsys, spec):
+    assert main(["dataset", "build", "--out", str(tmp_path / "b"), "--scheduler", spec] + TINY) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--scheduler" in err
+    assert not (tmp_path / "b").exists()

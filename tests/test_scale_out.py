@@ -94,12 +94,13 @@ def test_ddp_two_ranks_equal_one_process_and_resume_continues(data, tmp_path):
     assert main(["train", "--data", str(data), "--out", str(one), "--epochs", "2", "--batch-size", "4"] + ARGS) == 0
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m", "nervecore"]
     cmd = ["train", "--data", str(data), "--out", str(ddp), "--batch-size", "2"] + ARGS
-    subprocess.run(torchrun + cmd + ["--epochs", "1"], check=True, env=_env(), capture_output=True)
+    subprocess.run(torchrun + cmd + ["--epochs", "1"], check=True, env=_env(), capture_output=True, timeout=300)
     assert [json.loads(r)["steps"] for r in (ddp / "log.jsonl").read_text().splitlines()] == [2]
     cfg = json.loads((ddp / "config.json").read_text())
     assert (cfg["batch_size"], cfg["ranks"]) == (2, 2)
     r = subprocess.run([sys.executable, "-m", "nervecore", "train", "--data", str(data), "--out", str(ddp),
-                        "--epochs", "2", "--resume", "--devices", "2"] + ARGS, env=_env(), capture_output=True, text=True)
+                        "--epochs", "2", "--resume", "--devices", "2"] + ARGS, env=_env(), capture_output=True, text=True,
+                       timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == str(ddp / "model.npz")  # rank 0 alone prints
     assert _max_diff(_weights(one), _weights(ddp)) < 1e-5
@@ -139,7 +140,7 @@ def test_jax_two_host_devices_equal_one_device(data, tmp_path):
     devices (and torch) give the same weights."""
     pytest.importorskip("jax")
     env = {k: v for k, v in _env().items() if k != "XLA_FLAGS"}
-    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT), str(data), str(tmp_path / "run")], env=env,
+    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT), str(data), str(tmp_path / "run")], env=env, timeout=300,
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
 
@@ -180,3 +181,21 @@ def test_usage_errors(data, tmp_path, capsys, extra, message):
     assert main(["train", "--data", str(data), "--out", str(tmp_path / "r"), "--epochs", "1"] + ARGS + extra) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_devices_relaunches_the_same_command_line():
+    """--devices N runs torchrun on the command line that parses back into the same options."""
+    import argparse
+
+    from nervecore.commands import train
+    from nervecore.distributed import argv_of
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    train.add_parser(sub)
+    parser = sub.choices["train"]
+    argv = ["--data", "d", "--out", "o", "--epochs", "3", "--batch-size", "2", "--devices", "2", "--separate-encoders",
+            "--augment", "symmetry,scan", "--lr", "0.002", "--resume", "--quiet"]
+    args = parser.parse_args(argv)
+    again = parser.parse_args(argv_of(parser, args, drop=("devices",)))
+    assert again.devices is None
+    assert {k: v for k, v in vars(again).items() if k != "devices"} == {k: v for k, v in vars(args).items() if k != "devices"}

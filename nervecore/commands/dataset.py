@@ -2,8 +2,10 @@
 STEP files) and inspect it.
 
 ``build`` writes one compressed .npz per shape plus ``manifest.json`` into ``--out``; it is
-resumable (shapes already written are skipped) and never stops on a bad input (those are
-listed in the manifest and at the end). ``info`` summarises a built dataset (or a shard).
+resumable (shapes already written are skipped; a resume with another source, input, seed,
+``--points`` or ``--sharp-angle`` is refused), records each shape as it finishes (a killed build
+keeps its records) and never stops on a bad input (those are listed in the manifest and at the
+end). ``--scheduler`` runs it on a Dask cluster (``local:N`` or a scheduler address). ``info`` summarises a built dataset (or a shard).
 ``pack`` writes many shapes into one compressed shard file (points as float16, a few thousand
 points each: see :mod:`nervecore.data.shard`) for a machine that can take little data along;
 ``train``, ``eval`` and ``info`` read a shard wherever they read a folder.
