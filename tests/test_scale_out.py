@@ -140,8 +140,8 @@ def test_jax_two_host_devices_equal_one_device(data, tmp_path):
     devices (and torch) give the same weights."""
     pytest.importorskip("jax")
     env = {k: v for k, v in _env().items() if k != "XLA_FLAGS"}
-    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT), str(data), str(tmp_path / "run")], env=env, timeout=300,
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", _JAX_DEVICES, str(ROOT), str(data), str(tmp_path / "run")], env=env,
+                       timeout=300, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
 
 

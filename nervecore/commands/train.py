@@ -583,7 +583,8 @@ def _check_device(args) -> None:
     if dev != "cuda" and not (dev.startswith("cuda:") and dev[5:].isdigit()):
         raise UsageError(f"--device must be cpu, cuda or cuda:N, got {args.device!r}")
     if args.backend != "torch":
-        raise UsageError(f"--device {dev} is for the torch backend (--backend {args.backend} trains on the CPU)")
+        raise UsageError(f"--device {dev} is for the torch backend (--backend {args.backend} trains on the device "
+                         "its framework finds: JAX uses its GPU when jax[cuda] is installed)")
     try:
         import torch
     except ImportError:
