@@ -245,11 +245,13 @@ def test_brep_keeps_protruding_paths_of_protrusion_max_vertices_or_more():
         v = np.concatenate([loop, stick])
         e = np.concatenate([chain(loop, closed=True)[1], [[mid, len(loop)]], chain(stick, offset=len(loop))[1]])
         g = PWL(v, e)
-        out = refine(g, R)
+        out = refine(g, R, brep=True)
         assert (out.num_edges == g.num_edges) == kept, k
         assert out.num_edges >= len(loop)  # the square always stays
         # the paper's rule: every protruding path goes
-        assert refine(g, R, protrusion_max=np.inf).num_edges == len(loop)
+        assert refine(g, R, brep=True, protrusion_max=np.inf).num_edges == len(loop)
+        # without brep (the default) the protruding path stays whatever its length
+        assert refine(g, R).num_edges == g.num_edges
         assert remove_spurs(g, R, brep=True, brep_max=k + 1).num_edges == len(loop)
         assert remove_spurs(g, R, brep=True, brep_max=k).num_edges == g.num_edges
 

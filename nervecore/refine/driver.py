@@ -15,7 +15,7 @@ each a function of its own, in rounds until a round changes nothing:
 4. :func:`remove_spurs`: the paper's step 2 for short protruding paths (``n_p`` vertices);
 5. :func:`bridge`: beyond the paper - a dangling end whose tangent ray meets another end's ray
    (a lost corner) or passes next to a vertex (a lost T-junction) within ``delta_r`` is joined;
-6. :func:`close_ends` (``brep=True``, B-Rep: no free ends): the ends still dangling are joined
+6. :func:`close_ends` (``brep=True``, the paper's B-Rep option, off by default: no free ends): the ends still dangling are joined
    to the nearest end or vertex within ``delta_r`` (facing ends up to ``2 delta_r``);
 7. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
    endpoints closer than ``delta_p`` keep the shortest.

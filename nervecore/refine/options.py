@@ -22,7 +22,12 @@ DEFAULTS: Dict[str, float] = {
     # parts): 2l merged the two sides of thin parallel features (slots, thin walls, two arcs
     # of a ring) into one; on GT grids the post-processing benchmark is the same or better.
     "delta_p": 1.0,
-    "brep": True,  # remove long protruding paths too (the paper's experiments)
+    # brep True: the paper's B-Rep experiments (close the free ends that are left, then remove
+    # the protruding paths that still end free). Off by default since 2026-12-15: on the
+    # held-out synthetic split (330 parts, packaged model, with the restore step below) it
+    # gives parametric CD 0.0107 -> 0.0107, HD 0.202 -> 0.201, instance F1 0.583 -> 0.592
+    # (precision 0.652 -> 0.672); on the dev set F1 0.599 -> 0.609.
+    "brep": False,
     # brep: protruding paths still ending free after the repairs are removed when they have
     # fewer vertices than this (twice n_p: spurs and stray branches). A longer one is taken
     # for a real curve whose far junction the grid lost (a few dropped cubes the repairs
@@ -48,11 +53,13 @@ DEFAULTS: Dict[str, float] = {
     # Last step (restore.py): a component of the input with at least `restore_min_vertices`
     # vertices that the repairs removed entirely (no vertex left within `restore_near` l) is
     # put back whole: small holes and short isolated curves. Chosen on the held-out synthetic
-    # split with the packaged model (330 parts, 32768 points): parametric CD 0.0119 -> 0.0102,
-    # median 0.0028 -> 0.0021, HD 0.212 -> 0.200, F1 0.582 -> 0.580; restore False: the paper.
+    # split with the packaged model (330 parts, 32768 points, brep on): parametric CD
+    # 0.0119 -> 0.0107, median 0.0028 -> 0.0023, HD 0.212 -> 0.202, F1 0.582 -> 0.583. Two
+    # vertices gave CD 0.0102 but single-edge pieces that come and go with the sampling
+    # density (tests/test_big_clouds.py); restore False: the paper's graph.
     "restore": True,
     "restore_near": 1.5,
-    "restore_min_vertices": 2,
+    "restore_min_vertices": 3,
 }
 
 
