@@ -6,9 +6,10 @@ arc's angle) or a ``Geom_BSplineCurve`` with the fitted degree, knots (as distin
 multiplicities) and control points. End points that coincide (to 1e-9 of the curves' size) are
 one shared ``TopoDS_Vertex``, so curves meeting at a junction stay connected; all edges go into
 one ``TopoDS_Compound`` (it passes ``BRepCheck_Analyzer``), in the caller's frame and numbers.
-BRep files keep the shared vertices; STEP and IGES keep the edges meeting at identical points
-(OpenCascade writes free edges as a wireframe of trimmed curves, one per edge, and IGES clamps
-a closed B-spline's ends: the same curve on other control points).
+BRep and STEP files keep the shared vertices (STEP: OpenCascade's output rewritten as an
+edge-based wireframe, see :mod:`nervecore.step_wireframe`); IGES keeps the edges meeting at
+identical points (OpenCascade writes free edges as bare curves, also in IGES BRep mode, and
+clamps a closed B-spline's ends: the same curve on other control points).
 
 Units: OpenCascade would read the numbers as millimetres and convert them; here the numbers
 are written unchanged and the file is labelled with ``units`` (``"mm"``, ``"m"``, ``"inch"``;
@@ -158,6 +159,11 @@ def _circle_geom(c):
 
 def curves_to_compound(curves: Sequence):
     """One ``TopoDS_Compound`` of exact edges, junctions shared (see the module's text)."""
+    return _build(curves)[0]
+
+
+def _build(curves: Sequence):
+    """(compound, junction points (V, 3), per edge (start, end) junction ids)."""
     _require_ocp()
     from OCP.BRep import BRep_Builder
     from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeVertex
@@ -192,10 +198,11 @@ def curves_to_compound(curves: Sequence):
         if not mk.IsDone():
             raise ValueError(f"curve {i} ({c.kind}): OpenCascade could not make an edge ({mk.Error()})")
         builder.Add(compound, mk.Edge())
-    return compound
+    return compound, pts, pairs
 
 
 def _write_step(shape, tmp: str, units: str) -> None:
+    """OpenCascade's STEP writer, one representation for the whole compound (no assembly)."""
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
     from OCP.STEPControl import STEPControl_AsIs, STEPControl_Controller, STEPControl_Writer
@@ -204,13 +211,16 @@ def _write_step(shape, tmp: str, units: str) -> None:
     name = UNITS[units][0]
     keys = ("xstep.cascade.unit", "write.step.unit")
     saved = {k: Interface_Static.CVal_s(k) for k in keys}
+    assembly = Interface_Static.IVal_s("write.step.assembly")
     try:
         for k in keys:  # the shape's numbers are in `name`, and so is the file: nothing is scaled
             Interface_Static.SetCVal_s(k, name)
+        Interface_Static.SetIVal_s("write.step.assembly", 0)  # one curve set per edge, in order
         writer = STEPControl_Writer()
         if writer.Transfer(shape, STEPControl_AsIs) != IFSelect_RetDone or writer.Write(tmp) != IFSelect_RetDone:
             raise ValueError("OpenCascade could not write the STEP file")
     finally:
+        Interface_Static.SetIVal_s("write.step.assembly", assembly)
         for k, v in saved.items():
             if v:
                 Interface_Static.SetCVal_s(k, v)
@@ -237,6 +247,15 @@ def _write_brep(shape, tmp: str, units: str) -> None:
         raise ValueError("OpenCascade could not write the BRep file")
 
 
+def _shared_step(data: bytes, pts: np.ndarray, pairs) -> bytes:
+    """The STEP file's free edges as one edge-based wireframe on shared vertices."""
+    from .step_wireframe import share_vertices
+
+    size = float(np.linalg.norm(pts.max(0) - pts.min(0))) or 1.0
+    tol = 1e-6 * size + 1e-9 * float(np.abs(pts).max())  # OpenCascade writes 12 digits
+    return share_vertices(data.decode("ascii"), pts, pairs, tol).encode("ascii")
+
+
 def write_cad(path, curves: Sequence, fmt: Optional[str] = None, units: str = "none") -> Path:
     """Write ``curves`` as STEP / IGES / BRep (by ``fmt`` or the extension), atomically.
 
@@ -252,12 +271,14 @@ def write_cad(path, curves: Sequence, fmt: Optional[str] = None, units: str = "n
     if units not in UNITS:
         raise ValueError(f"{path}: unknown units {units!r}; use one of {', '.join(UNITS)}")
     try:
-        shape = curves_to_compound(curves)
+        shape, pts, pairs = _build(curves)
         with tempfile.TemporaryDirectory(prefix="nervecore-cad-") as d:
             tmp = os.path.join(d, "out." + fmt)
             with QuietStdout():
                 {"step": _write_step, "iges": _write_iges, "brep": _write_brep}[fmt](shape, tmp, units)
             data = Path(tmp).read_bytes()
+        if fmt == "step" and len(pairs):
+            data = _shared_step(data, pts, pairs)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     with atomic_write(path, "wb") as fh:

@@ -158,14 +158,71 @@ def test_every_kind_reads_back_as_its_exact_geometry(tmp_path, ext):
     assert BRepCheck_Analyzer(shape).IsValid()
     _match(cs, shape, 1e-7, iges=ext == ".iges")
     # junctions: 4 square corners (the spline starts on one) + the spline's end, where the last
-    # line starts + that line's end, one vertex per closed curve, 2 per free arc. BRep files keep
-    # them as shared vertices; STEP and IGES wireframes (OpenCascade writes free edges as trimmed
-    # curves) keep the curves meeting at identical points.
+    # line starts + that line's end, one vertex per closed curve, 2 per free arc. BRep and STEP
+    # files keep them as shared vertices; IGES (OpenCascade writes free edges as bare curves)
+    # keeps the curves meeting at identical points.
     junctions = 4 + 1 + 1 + 2 + 2 + 2
     ends = np.concatenate([_edge_ends(e) for e in _edges(shape)])
     assert len(np.unique(np.round(ends, 6), axis=0)) == junctions
-    if ext == ".brep":
-        assert _count(shape, TopAbs_VERTEX) == junctions
+    assert _count(shape, TopAbs_VERTEX) == (16 if ext == ".iges" else junctions)
+
+
+def _star():
+    """Three lines and an arc meeting at the origin (ends off it by 1e-12 of the part), a
+    T-junction on the far end of one line, a closed spline touching nothing."""
+    t = np.linspace(0, 1, 13)
+    eps = 1e-12
+    return [
+        Curve.line([0, 0, 0], [2, 0, 0]),
+        Curve.line([eps, 0, 0], [0, 2, 0]),
+        Curve.line([0, 0, 0], [0, 0, 2 + eps]),
+        Curve.arc([1, 0, 0], [0, 0, 1], 1.0, [1, 0, 0], np.pi, 1.5 * np.pi),  # (0, 0, 0) -> (1, -1, 0)
+        Curve.line([2, 0, 0], [2, 1, 0]),
+        Curve.line([2, -1, 0], [2, 0, 0]),
+        fit_bspline(np.stack([3 + np.cos(6 * t[:-1]), np.sin(6 * t[:-1]), 0 * t[:-1]], axis=1)[[*range(12), 0]],
+                    closed=True),
+    ]
+
+
+@pytest.mark.parametrize("ext", [".step", ".brep"])
+def test_junctions_read_back_as_one_vertex_each(tmp_path, ext):
+    """A STEP file holds an edge-based wireframe: each junction is one VERTEX_POINT that its
+    edges share, read back by OpenCascade as one TopoDS_Vertex; the geometry is unchanged."""
+    cs = _star()
+    path = save_step(tmp_path / f"star{ext}", cs, units="mm")
+    shape = _read(path)
+    assert BRepCheck_Analyzer(shape).IsValid()
+    _match(cs, shape, 1e-7)
+    # origin, (2,0,0), (0,2,0), (0,0,2), (1,-1,0), (2,1,0), (2,-1,0), the spline's one vertex
+    assert _count(shape, TopAbs_VERTEX) == 8 and _count(shape, TopAbs_EDGE) == len(cs)
+    if ext == ".step":
+        text = path.read_text()
+        assert "EDGE_BASED_WIREFRAME_SHAPE_REPRESENTATION" in text and "GEOMETRIC_CURVE_SET" not in text
+        assert text.count("VERTEX_POINT(") == 8 and text.count("EDGE_CURVE(") == len(cs)
+        assert "SI_UNIT(.MILLI.,.METRE.)" in text
+    # every edge's ends are the shared vertices: 4 edges meet at the origin, 3 at (2, 0, 0)
+    seen, uses = [], []
+    for e in _edges(shape):
+        ends = {0: TopExp.FirstVertex_s(e), 1: TopExp.LastVertex_s(e)}
+        for v in ([ends[0]] if ends[0].IsSame(ends[1]) else list(ends.values())):
+            k = next((i for i, w in enumerate(seen) if w.IsSame(v)), None)
+            if k is None:
+                seen.append(v)
+                uses.append(0)
+                k = len(seen) - 1
+            uses[k] += 1
+    assert sorted(uses) == [1, 1, 1, 1, 1, 1, 3, 4]
+
+
+def test_iges_keeps_identical_points_not_shared_vertices(tmp_path):
+    """OpenCascade's IGES writer has no topology for free edges (in BRep mode too: its vertex
+    and edge lists, 502 / 504, are written only for loops of faces): each curve comes back
+    with its own ends, at the junctions' points."""
+    cs = _star()
+    shape = _read(save_step(tmp_path / "star.igs", cs))
+    _match(cs, shape, 1e-7, iges=True)
+    ends = np.concatenate([_edge_ends(e) for e in _edges(shape)])
+    assert len(np.unique(np.round(ends, 6), axis=0)) == 8
 
 
 def test_the_compound_is_valid_and_shares_vertices():
@@ -210,6 +267,7 @@ def test_any_unit_and_frame_round_trips(exp, seed):
         shape = _read(path)
         assert BRepCheck_Analyzer(shape).IsValid()
         _match(cs, shape, 1e-7 * max(s, 1.0))
+        assert _count(shape, TopAbs_VERTEX) == 12  # shared junctions at every scale and offset
 
 
 def test_save_curves_writes_cad_by_extension_and_errors_name_the_file(tmp_path):
