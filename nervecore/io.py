@@ -97,7 +97,8 @@ def save_curves(path: str | os.PathLike, curves: "List[Curve]", pwl: "Optional[P
     - ``.obj``: ``v`` records and one ``l`` polyline record per curve (object ``curve_<i>``),
       the PWL edges as two-vertex ``l`` records in object ``pwl``.
     - ``.ply`` (ASCII, or binary little-endian with ``binary=True``): a vertex element and an
-      edge element whose ``curve`` property numbers the curve of each polyline edge (-1 for
+      edge element whose ``curve`` property (binary: an ``edge_curve`` element of the same
+      length, so trimesh reads the edges) numbers the curve of each polyline edge (-1 for
       PWL edges).
     - ``.step`` / ``.stp``, ``.iges`` / ``.igs``, ``.brep``: exact B-Rep edges through
       OpenCascade (:func:`save_step`; ``pwl`` is not written); ``units`` labels the file.
@@ -183,16 +184,20 @@ def _save_ply(path: Path, curves, sampled, pwl, binary: bool) -> Path:
         edges.append(np.column_stack([pwl.edges + start, np.full(len(pwl.edges), -1)]))
     v = np.concatenate(verts).astype(np.float64) if verts else np.zeros((0, 3))
     e = np.concatenate(edges).astype(np.int32) if edges else np.zeros((0, 3), np.int32)
+    # binary: the curve numbers in an element of their own (trimesh reads a binary edge element
+    # with a third property as 3-column edges and gives up)
+    curve = ([f"element edge_curve {len(e)}"] if binary else []) + ["property int32 curve"]
     header = "\n".join(["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0",
                         "comment nervecore feature curves (edge curve = -1: PWL edge)",
                         f"element vertex {len(v)}", "property float64 x", "property float64 y", "property float64 z",
                         f"element edge {len(e)}", "property int32 vertex1", "property int32 vertex2",
-                        "property int32 curve", "end_header"]) + "\n"
+                        *curve, "end_header"]) + "\n"
     with atomic_write(path, "wb") as fh:
         fh.write(header.encode("ascii"))
         if binary:
             fh.write(v.astype("<f8").tobytes())
-            fh.write(e.astype("<i4").tobytes())
+            fh.write(e[:, :2].astype("<i4").tobytes())
+            fh.write(e[:, 2].astype("<i4").tobytes())
         else:
             np.savetxt(fh, v, fmt="%.17g")
             np.savetxt(fh, e, fmt="%d")
@@ -405,7 +410,14 @@ def _load_ply(raw: bytes):
             raise ValueError("PLY edge element needs vertex1, vertex2 properties") from None
         if len(a) and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= len(v)):
             raise ValueError("PLY edges index missing vertices")
-        cid = ed[:, ep.index("curve")].astype(np.int64) if "curve" in ep else np.full(len(a), -1)
+        cid = np.full(len(a), -1)
+        if "curve" in ep:
+            cid = ed[:, ep.index("curve")].astype(np.int64)
+        elif "edge_curve" in data and "curve" in data["edge_curve"][0]:  # binary files
+            cp, cd = data["edge_curve"]
+            if len(cd) != len(a):
+                raise ValueError(f"PLY edge_curve element has {len(cd)} rows for {len(a)} edges")
+            cid = cd[:, cp.index("curve")].astype(np.int64)
         for c in np.unique(cid[cid >= 0]).tolist():
             sel = np.flatnonzero(cid == c)
             chain = [int(a[sel[0]])] + [int(b[k]) for k in sel]
