@@ -32,8 +32,8 @@ import sys
 from pathlib import Path
 from typing import IO, Dict, Iterator, List, Sequence, Set
 
-__all__ = ["atomic_write", "publish", "temp_path", "staged", "clean_stale", "cleanup_on_sigterm",
-           "check_writable", "default_mode", "TEMP_PREFIX"]
+__all__ = ["atomic_write", "publish", "publish_all", "temp_path", "staged", "Staging", "clean_stale",
+           "cleanup_on_sigterm", "check_writable", "default_mode", "TEMP_PREFIX"]
 
 #: Every temporary file starts with this (then ``HOST-PID-TOKEN.`` and the target's name).
 TEMP_PREFIX = ".nctmp-"
@@ -194,20 +194,88 @@ def staged(paths: Sequence[str | os.PathLike], force: bool = False) -> Iterator[
         for t in targets:
             if not tmps[t].is_file():
                 raise RuntimeError(f"nothing was written for {t}")
-        done: List[Path] = []
-        try:
-            for t in targets:
-                publish(tmps[t], t, force=force)
-                done.append(t)
-        except BaseException:
-            if not force:
-                for t in done:
-                    with contextlib.suppress(OSError):
-                        os.unlink(t)
-            raise
+        publish_all(tmps, force=force)
     finally:
         for tmp in tmps.values():
             _discard(tmp)
+
+
+def publish_all(tmps: Dict[Path, Path], force: bool = False) -> None:
+    """Publish every ``{target: finished temporary file}``, all or none: without ``force`` a
+    target that exists at publish time raises ``FileExistsError`` and the targets already
+    published by this call are removed again (they are ours: just linked)."""
+    done: List[Path] = []
+    try:
+        for t, tmp in tmps.items():
+            publish(tmp, t, force=force)
+            done.append(t)
+    except BaseException:
+        if not force:
+            for t in done:
+                with contextlib.suppress(OSError):
+                    os.unlink(t)
+        raise
+
+
+class Staging:
+    """All-or-nothing outputs whose names come as the work goes (``with Staging(force) as s``):
+    :meth:`reserve` gives the temporary path to write a target into, :meth:`drop` gives one up;
+    when the block succeeds every reserved target is published (:func:`publish_all`), else none
+    is, and folders this staging created are removed again if they stay empty."""
+
+    def __init__(self, force: bool = False) -> None:
+        self.force = force
+        self.tmps: Dict[Path, Path] = {}
+        self._made: List[Path] = []
+
+    def reserve(self, target: str | os.PathLike) -> Path:
+        target = Path(target)
+        if target in self.tmps:
+            raise ValueError(f"{target} is staged twice")
+        if not target.parent.is_dir():
+            missing = [p for p in [target.parent, *target.parent.parents] if not p.exists()]
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._made.extend(missing)
+        if all(t.parent != target.parent for t in self.tmps):
+            clean_stale(target.parent)
+        tmp = temp_path(target)
+        _LIVE.add(str(tmp))
+        self.tmps[target] = tmp
+        return tmp
+
+    def drop(self, target: str | os.PathLike) -> None:
+        tmp = self.tmps.pop(Path(target), None)
+        if tmp is not None:
+            _discard(tmp)
+
+    def __enter__(self) -> "Staging":
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        try:
+            if kind is None:
+                for t, tmp in self.tmps.items():
+                    if not tmp.is_file():
+                        raise RuntimeError(f"nothing was written for {t}")
+                published = False
+                try:
+                    publish_all(self.tmps, force=self.force)
+                    published = True
+                finally:
+                    if not published:
+                        self._remove_made()
+            else:
+                self._remove_made()
+        finally:
+            for tmp in self.tmps.values():
+                _discard(tmp)
+
+    def _remove_made(self) -> None:
+        for tmp in self.tmps.values():
+            _discard(tmp)
+        for d in sorted(set(self._made), key=lambda p: len(p.parts), reverse=True):  # deepest first
+            with contextlib.suppress(OSError):
+                d.rmdir()
 
 
 def check_writable(path: str | os.PathLike, force: bool = False) -> None:

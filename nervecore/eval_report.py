@@ -9,7 +9,7 @@ import math
 import os
 import re
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 from .evaluation import TABLE_COLUMNS, ShapeScore, _CELLS
 from .plot import DISTANCE_COLORS, DISTANCE_STEPS, GT_COLOR, save_plot
@@ -27,31 +27,62 @@ class EvalPlots:
     """``on_result`` for :func:`nervecore.evaluation.evaluate`: writes ``DIR/NAME.png`` and
     ``DIR/NAME.html`` per shape (both or neither), then :meth:`write_index` the index page."""
 
-    def __init__(self, directory, png: bool = True) -> None:
+    def __init__(self, directory, png: bool = True, names: Sequence[str] = (), stage=None) -> None:
+        """``names``: the shapes' names, known before the run (their file names are then fixed
+        up front: :meth:`targets`); ``stage``: a :class:`nervecore.atomic.Staging` that the
+        pictures and the index are written into (published together when it closes), else
+        they are written in place."""
         self.dir = Path(directory)
         self.png = png
+        self.stage = stage
         self.files: Dict[str, Dict[str, str]] = {}
         self.errors: Dict[str, str] = {}
+        self.stems: Dict[str, str] = {}
+        for name in names:
+            self._stem(name)
+
+    def _stem(self, name: str) -> str:
+        if name not in self.stems:
+            stem = base = _safe(name)
+            taken, k = set(self.stems.values()), 2
+            while stem in taken or stem == "index":
+                stem, k = f"{base}-{k}", k + 1
+            self.stems[name] = stem
+        return self.stems[name]
+
+    def _kinds(self) -> List[str]:
+        return ([".png"] if self.png else []) + [".html"]
+
+    def targets(self) -> List[Path]:
+        """Every file of the report: the pictures of the names given up front, and the index."""
+        return [self.dir / f"{stem}{ext}" for stem in self.stems.values() for ext in self._kinds()] + [
+            self.dir / "index.html"]
+
+    def _open(self, target: Path) -> Path:
+        return target if self.stage is None else self.stage.reserve(target)
+
+    def _drop(self, target: Path) -> None:
+        if self.stage is not None:
+            self.stage.drop(target)
+        else:
+            try:
+                os.unlink(target)
+            except OSError:
+                pass
 
     def __call__(self, score: ShapeScore, points, curves, result) -> None:
-        stem = _safe(score.name)
-        taken = {f["stem"] for f in self.files.values()}
-        base, k = stem, 2
-        while stem in taken:
-            stem, k = f"{base}-{k}", k + 1
+        stem = self._stem(score.name)
         title = f"{score.name}: {len(result.curves)} curves, {len(curves)} GT"
         written: List[Path] = []
         try:
-            kinds = ([".png"] if self.png else []) + [".html"]
-            for ext in kinds:
-                written.append(save_plot(self.dir / f"{stem}{ext}", points, result.pwl, result.curves,
-                                         title=title, gt=curves))
+            for ext in self._kinds():
+                target = self.dir / f"{stem}{ext}"
+                tmp = self._open(target)
+                written.append(target)
+                save_plot(tmp, points, result.pwl, result.curves, title=title, gt=curves)
         except Exception as exc:  # noqa: BLE001 - a picture must not end an evaluation; both or neither
             for p in written:
-                try:
-                    os.unlink(p)
-                except OSError:
-                    pass
+                self._drop(p)
             self.errors[score.name] = f"{type(exc).__name__}: {exc}"
             return
         self.files[score.name] = {"stem": stem, **{p.suffix[1:]: p.name for p in written}}
@@ -104,6 +135,9 @@ class EvalPlots:
 </table></body></html>
 """
         path = self.dir / "index.html"
-        with atomic_write(path, "w") as fh:
-            fh.write(page)
+        if self.stage is None:
+            with atomic_write(path, "w") as fh:
+                fh.write(page)
+        else:
+            self.stage.reserve(path).write_text(page, encoding="utf-8")
         return path

@@ -15,6 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import List
+
+from nervecore.atomic import Staging
 
 EXAMPLES = """examples:
   nervecore eval ../shared/data/abc-dev
@@ -51,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", type=Path, metavar="DIR",
                    help="also write pictures into DIR: per shape NAME.png and NAME.html (ground truth in its own "
                         "colour, curves coloured by distance to it) and index.html with the tables")
-    p.add_argument("--force", action="store_true", help="replace the pictures of an earlier --plot DIR")
+    p.add_argument("--force", action="store_true", help="replace an existing --json file and the pictures of an "
+                   "earlier --plot DIR")
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -65,11 +69,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nervecore.cli import UsageError, say, warn
-    from nervecore.evaluation import (evaluate, format_table, format_worst, group_scores, gt_predictor,
-                                      load_shapes, network_predictor, scores_to_json, summarise,
-                                      teacher_forced_grid)
-    from nervecore.io import atomic_write
+    from nervecore.cli import UsageError
+    from nervecore.evaluation import load_shapes
     from nervecore.metrics import MATCH_CD
     from nervecore.threads import set_threads
 
@@ -92,8 +93,25 @@ def run(args: argparse.Namespace) -> int:
 
         if not is_shard(args.data):
             raise FileNotFoundError(f"{args.data}: no such folder (or packed shard file)")
-    plots = _plot_dir(args) if args.plot else None
+    _check_outputs(args)  # unwritable / existing outputs: one line, before any work
     shapes = load_shapes(args.data)
+    from nervecore.cli import say
+
+    with Staging(force=args.force) as stage:  # every output of the run published together, or none
+        wrote = _evaluate(args, shapes, match_cd, stage)
+    for line in wrote:
+        say(args, line)
+    return 0
+
+
+def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging) -> List[str]:
+    """The evaluation proper, its tables on stdout and its files written into ``stage``;
+    the lines to report once they are published."""
+    from nervecore.cli import say, warn
+    from nervecore.evaluation import (evaluate, format_table, format_worst, group_scores, gt_predictor,
+                                      network_predictor, scores_to_json, summarise, teacher_forced_grid)
+
+    plots = _plots(args, shapes, stage) if args.plot else None
     options = {"match_cd": match_cd}
     if plots is not None:
         options["on_result"] = plots
@@ -136,41 +154,65 @@ def run(args: argparse.Namespace) -> int:
     if args.worst:
         print(f"\nworst {args.worst} by PWL CD:")
         print(format_worst(scores, args.worst, group=args.by))
+    wrote: List[str] = []
     if plots is not None:
         index = plots.write_index(scores, summary, label, groups)
         for name, err in plots.errors.items():
             warn(args, f"no pictures of {name}: {err}")
-        say(args, f"wrote {index} and the pictures of {len(plots.files)} shapes")
+        wrote.append(f"wrote {index} and the pictures of {len(plots.files)} shapes")
     if args.json:
         doc = {"summary": summary, "match_cd": match_cd, "shapes": scores_to_json(scores)}
         if args.by:
             doc["by"], doc["groups"] = args.by, groups
-        with atomic_write(args.json) as fh:
+        with open(stage.reserve(args.json), "w", encoding="utf-8") as fh:
             json.dump(doc, fh, indent=1)
-    return 0
+        wrote.append(f"wrote {args.json}")
+    return wrote
 
 
-def _plot_dir(args):
-    """The --plot folder, checked before any work: creatable, writable, not holding an earlier
-    report unless --force; matplotlib for the PNGs."""
+def _check_outputs(args: argparse.Namespace) -> None:
+    """--json and --plot, checked before any work: not the input, writable (a probe file in the
+    nearest existing folder; nothing is created), not replacing a file without --force, and
+    matplotlib there for the PNGs."""
     import os
 
+    from nervecore.atomic import check_writable
     from nervecore.cli import UsageError
-    from nervecore.eval_report import EvalPlots
 
+    if args.json is not None:
+        if os.path.abspath(args.json) == os.path.abspath(args.data):
+            raise UsageError(f"refusing to overwrite the input {args.data}: choose another --json")
+        check_writable(args.json, force=args.force)
+    if args.plot is None:
+        return
     d = args.plot
     if d.exists() and not d.is_dir():
         raise UsageError(f"--plot {d}: not a folder")
     if (d / "index.html").exists() and not args.force:
         raise UsageError(f"--plot {d} already holds a report (index.html); pass --force to replace it")
+    if args.json is not None and os.path.abspath(args.json) == os.path.abspath(d / "index.html"):
+        raise UsageError(f"--json {args.json} is the report's index page")
     try:
         import matplotlib  # noqa: F401
     except ImportError:
         raise UsageError("--plot writes PNGs with matplotlib: pip install 'nervecore[plot]'") from None
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--plot {d}: cannot create the folder ({exc.strerror})") from None
-    if not os.access(d, os.W_OK | os.X_OK):
-        raise UsageError(f"--plot {d}: the folder is not writable")
-    return EvalPlots(d)
+    check_writable(d / "index.html", force=True)
+
+
+def _plots(args: argparse.Namespace, shapes, stage: Staging):
+    """The report's writer; its picture names (fixed by the shapes' names) checked against
+    existing files and --json before any network work."""
+    import os
+
+    from nervecore.cli import UsageError
+    from nervecore.eval_report import EvalPlots
+
+    plots = EvalPlots(args.plot, names=[s.name for s in shapes], stage=stage)
+    targets = plots.targets()
+    if args.json is not None and os.path.abspath(args.json) in {os.path.abspath(t) for t in targets}:
+        raise UsageError(f"--json {args.json} is also one of the report's pictures")
+    existing = [t for t in targets if t.exists()]
+    if existing and not args.force:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise UsageError(f"{existing[0]} exists{more}; pass --force to replace it")
+    return plots
