@@ -91,7 +91,9 @@ def test_batch_usage_errors_come_before_any_work(clouds, tmp_path, capsys, monke
     cases = [
         ([files[0], twin / files[0].name, "--out-dir", tmp_path / "x"], "would both write"),
         ([*files, "-o", tmp_path / "x.json"], "with several inputs use --out-dir"),
-        ([*files, "--plot", tmp_path / "x.html"], "--plot draws one input"),
+        ([*files, "--plot", tmp_path / "x.html"], "names one picture"),
+        (["--plot", *files, "--out-dir", tmp_path / "x"], "not a picture name"),  # --plot took files[0]
+        ([*files, "--out-dir", tmp_path / "taken", "--plot", tmp_path / "y"], "exists; pass --force"),
         ([*files, "--out-dir", tmp_path / "taken"], "exists; pass --force"),
         ([str(tmp_path / "nothing*.ply")], "no point-cloud files found"),
     ]
@@ -127,3 +129,62 @@ def test_a_worker_loads_the_model_once(clouds, tmp_path, monkeypatch):
     assert _docs(tmp_path) == single
     status, line, _ = ex.run_remote(ex.Job(files[0], tmp_path / f"{files[0].name}.curves.json"), opt)
     assert status == "failed" and "exists; pass --force" in line  # a publish-time clash, reported, not raised
+
+
+def _pictures(folder: Path):
+    return sorted(p.name for p in folder.glob("*.png"))
+
+
+def test_batch_plot_writes_a_picture_beside_each_output(clouds, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    d, files, single = clouds
+    out = tmp_path / "out"
+    rc, _, err = cli(["extract", *files, "--out-dir", out, "-q", "--plot"], capsys)
+    assert rc == 0, err
+    assert _docs(out) == single
+    assert _pictures(out) == sorted(f"{f.name}.curves.png" for f in files)
+    assert all((out / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in _pictures(out))
+    # again: the pictures exist, nothing is replaced without --force
+    before = {p: p.stat().st_mtime_ns for p in out.iterdir()}
+    rc, _, err = cli(["extract", *files, "--out-dir", out, "--plot"], capsys)
+    assert rc == 2 and "exists" in err and {p: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+
+def test_batch_plot_into_a_folder(clouds, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    d, files, single = clouds
+    rc, _, err = cli(["extract", *files[:2], "--out-dir", tmp_path / "c", "--plot", tmp_path / "pics", "-q"], capsys)
+    assert rc == 0, err
+    assert _pictures(tmp_path / "pics") == sorted(f"{f.name}.curves.png" for f in files[:2])
+    assert _pictures(tmp_path / "c") == [] and len(_docs(tmp_path / "c")) == 2
+
+
+def test_batch_plot_is_all_or_nothing_per_input(clouds, tmp_path, capsys, monkeypatch):
+    """A picture that fails takes its input's curves with it; the other inputs keep both."""
+    d, files, single = clouds
+    def flaky(self, path, **kw):
+        if kw.get("title") == files[1].name:
+            Path(path).write_bytes(b"half a picture")
+            raise ValueError(f"{path}: the picture failed")
+        Path(path).write_bytes(b"\x89PNG\r\n\x1a\n stand-in")
+        return Path(path)
+
+    monkeypatch.setattr(nervecore.pipeline.Result, "plot", flaky)
+    out = tmp_path / "o"
+    rc, _, err = cli(["extract", *files, "--out-dir", out, "--plot", "-q"], capsys)
+    assert rc == 1 and "the picture failed" in err
+    names = sorted(p.name for p in out.iterdir())
+    keep = [f for f in files if f != files[1]]
+    assert names == sorted([f"{f.name}.curves.json" for f in keep] + [f"{f.name}.curves.png" for f in keep])
+
+
+def test_single_input_plot_flag_and_folder(clouds, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    d, files, single = clouds
+    o = tmp_path / "one.json"
+    rc, _, err = cli(["extract", files[0], "-o", o, "-q", "--plot"], capsys)
+    assert rc == 0 and (tmp_path / "one.png").is_file(), err
+    rc, _, err = cli(["extract", files[0], "-o", tmp_path / "two.json", "--plot", tmp_path / "p", "-q"], capsys)
+    assert rc == 0 and (tmp_path / "p" / "two.png").is_file(), err
+    rc, _, err = cli(["extract", files[0], "-o", tmp_path / "three.json", "--plot", tmp_path / "x.svg"], capsys)
+    assert rc == 2 and "use a .png or .html" in err

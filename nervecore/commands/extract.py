@@ -46,6 +46,8 @@ EXAMPLES = """examples:
   nervecore extract part.ply -o part.json --tta 8     (average 8 mirrored copies)
   nervecore extract scans/ 'more/*.ply' --out-dir curves/          (a batch: the model is loaded once)
   nervecore extract scans/ --out-dir curves/ --scheduler local:4   (a batch over 4 Dask workers)
+  nervecore extract scans/ --out-dir curves/ --plot                (and curves/NAME.curves.png per input)
+  nervecore extract scans/ --out-dir curves/ --plot pics/          (the pictures in pics/)
 
 exit codes: 0 done; 1 a batch finished but some inputs failed (each named on stderr); 2 bad input
 or usage (one line on stderr); 70 an internal error (a bug: the line says where its report is).
@@ -89,7 +91,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--binary", action="store_true", help="PLY: binary little-endian instead of ASCII")
     p.add_argument("--mesh-points", type=int, default=32768, metavar="N",
                    help="surface samples drawn from a mesh input (default: 32768)")
-    p.add_argument("--plot", type=Path, help="also write a picture: .png (matplotlib) or .html (interactive)")
+    p.add_argument("--plot", nargs="?", const="", default=None, metavar="FILE|DIR",
+                   help="also write a picture: FILE.png (matplotlib) or FILE.html (interactive) for one input; "
+                        "a folder DIR, or no value, for a PNG per input (DIR/ or beside its curves, named "
+                        "like them: part.ply.curves.png); put a bare --plot after the inputs")
     p.add_argument("--force", action="store_true",
                    help="replace existing output files (without it nothing existing is replaced, checked at "
                         "the moment each file is put in place)")
@@ -223,8 +228,7 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
         raise UsageError(f"{' '.join(args.input)}: no point-cloud files found")
     if batch and args.output is not None:
         raise UsageError("-o/--output names the output of one input; with several inputs use --out-dir DIR")
-    if batch and args.plot is not None:
-        raise UsageError("--plot draws one input; run it per file, or leave it out of a batch")
+    plot_for = _plot_names(args.plot, batch)
     if args.out_dir is not None and args.output is not None:
         raise UsageError("give -o/--output or --out-dir, not both")
     if args.out_dir is not None and args.out_dir.exists() and not args.out_dir.is_dir():
@@ -233,8 +237,6 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
         raise FileNotFoundError(f"{inputs[0]}: no such file")
     if not 1 <= args.tta <= 48:
         raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
-    if args.plot and args.plot.suffix.lower() not in (".png", ".html", ".htm"):
-        raise UsageError(f"--plot {args.plot}: use a .png or .html file name")
     jobs: List[Job] = []
     fmt = None
     for src in inputs:
@@ -243,8 +245,14 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
         out, fmt = output_path(src, args.output, args.format)
         if args.out_dir is not None:
             out = args.out_dir / out.name
-        jobs.append(Job(src, out, args.plot))
+        jobs.append(Job(src, out, plot_for(out)))
     _check_options(args, fmt)
+    if any(j.plot is not None and j.plot.suffix.lower() == ".png" for j in jobs):
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise UsageError("--plot writes PNGs with matplotlib: pip install 'nervecore[plot]' "
+                             "(or name one .html picture)") from None
     by_output: Dict[str, Path] = {}
     all_inputs = {os.path.abspath(j.input) for j in jobs}
     for job in jobs:
@@ -256,8 +264,9 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
                 raise UsageError(f"{by_output[key]} and {job.input} would both write {target}; "
                                  "rename one or use separate --out-dir runs")
             by_output[key] = job.input
-    if args.plot is not None and os.path.abspath(args.plot) == os.path.abspath(jobs[0].output):
-        raise UsageError(f"--plot {args.plot} is also the curves output")
+    for job in jobs:
+        if job.plot is not None and os.path.abspath(job.plot) == os.path.abspath(job.output):
+            raise UsageError(f"--plot {job.plot} is also the curves output")
     existing = [t for j in jobs for t in [j.output] + ([j.plot] if j.plot else []) if t.exists() and not t.is_dir()]
     if existing and not args.force:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
@@ -266,6 +275,34 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
         for target in [job.output] + ([job.plot] if job.plot else []):
             check_writable(target, force=True)  # a directory, an unwritable folder: now, not after the work
     return jobs, missing, batch
+
+
+_PICTURES = (".png", ".html", ".htm")
+
+
+def _plot_names(plot: Optional[str], batch: bool) -> Callable[[Path], Optional[Path]]:
+    """Output file -> its picture, for ``--plot`` as given: absent (none), a picture file name
+    (one input only), a folder (a PNG per input in it) or no value (a PNG beside each output),
+    each named like its output (``part.ply.curves.json`` -> ``part.ply.curves.png``)."""
+    from nervecore.data.readers import MESH_FORMATS, POINT_FORMATS
+
+    if plot is None:
+        return lambda out: None
+    if plot == "":
+        return lambda out: out.with_suffix(".png")
+    path = Path(plot)
+    if path.suffix.lower() in _PICTURES and not path.is_dir():
+        if batch:
+            raise UsageError(f"--plot {plot} names one picture; with several inputs give a folder, or --plot "
+                             "alone after the inputs for a picture beside each output")
+        return lambda out: path
+    clouds = {e.lower() for e in tuple(POINT_FORMATS) + tuple(MESH_FORMATS)}
+    if path.is_file() or path.suffix.lower() in clouds:
+        raise UsageError(f"--plot {plot}: not a picture name (.png, .html) or a folder; a bare --plot "
+                         "goes after the inputs")
+    if not batch and path.suffix:
+        raise UsageError(f"--plot {plot}: use a .png or .html file name (or a folder)")
+    return lambda out: path / out.with_suffix(".png").name
 
 
 def options_of(args: argparse.Namespace, fmt: str) -> Options:
