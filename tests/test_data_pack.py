@@ -150,3 +150,33 @@ def test_info_eval_and_train_read_a_shard(folder, tmp_path, capsys):
     (row,) = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     assert row["epoch"] == 1 and row["steps"] == 3 and np.isfinite(row["loss"])
     assert json.loads((run / "config.json").read_text())["shapes"] == 3
+
+
+def test_write_shard_leaves_no_temporary_file(tmp_path, monkeypatch):
+    """write_shard publishes through nervecore.atomic: a failure mid-write leaves nothing, and a
+    killed (kill -9) run's temporary file is removed by the next write into that folder."""
+    import os
+
+    import nervecore.data.shard as shard_module
+    from nervecore.atomic import TEMP_PREFIX, temp_path
+
+    def half(fh, **arrays):
+        fh.write(b"PK\x03\x04 half a zip")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(shard_module.np, "savez_compressed", half)
+    with pytest.raises(OSError, match="No space left"):
+        write_shard(tmp_path / "s.npz", {"a": np.zeros(3)})
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    with pytest.raises(ValueError, match="over --max-mb"):
+        write_shard(tmp_path / "s.npz", {"a": np.random.default_rng(0).normal(size=50_000)}, max_mb=0.01)
+    assert list(tmp_path.iterdir()) == []
+    # what a kill -9 leaves: a temporary name whose process is gone (pid 2**22 + 1 is beyond pid_max)
+    live = temp_path(tmp_path / "s.npz").name
+    dead = live.replace(f"-{os.getpid()}-", f"-{2**22 + 1}-")
+    assert dead.startswith(TEMP_PREFIX) and dead != live
+    (tmp_path / dead).write_bytes(b"half a shard")
+    write_shard(tmp_path / "s.npz", {"a": np.zeros(3)})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.npz"]
+    assert np.load(tmp_path / "s.npz")["a"].shape == (3,)

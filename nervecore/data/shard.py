@@ -29,16 +29,13 @@ one), and ``meta`` (JSON: one object per shape, e.g. its generator ``family``).
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from ..atomic import default_mode
+from ..atomic import atomic_write
 from ..grid import Normalization
 from .shape import Shape, kind_code, kind_from_code
 
@@ -139,36 +136,14 @@ def write_shard(path, arrays: Dict[str, np.ndarray], max_mb: Optional[float] = N
     path = Path(path)
     if path.exists() and not force:
         raise FileExistsError(f"{path} exists; pass --force to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        size = os.path.getsize(tmp)
+    # nervecore.atomic: a named temporary sibling (removed on failure, on SIGTERM, and by the next
+    # write here once a killed run's process is gone), published without replacing unless force
+    with atomic_write(path, "wb", force=force) as fh:
+        np.savez_compressed(fh, **arrays)
+        fh.flush()
+        size = fh.tell()
         if max_mb is not None and size > max_mb * 1e6:
             raise ShardTooBig(size, max_mb)
-        os.chmod(tmp, default_mode(path.parent))  # mkstemp makes 0600; the umask is never changed
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)  # fails if path appeared meanwhile: never replaces without force
-            except FileExistsError:
-                raise FileExistsError(f"{path} exists; pass --force to replace it") from None
-            except OSError:  # a file system without hard links: claim the name, then move over it
-                try:
-                    os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-                except FileExistsError:
-                    raise FileExistsError(f"{path} exists; pass --force to replace it") from None
-                os.replace(tmp, path)
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
     return size
 
 
