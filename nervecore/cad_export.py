@@ -247,13 +247,22 @@ def _write_brep(shape, tmp: str, units: str) -> None:
         raise ValueError("OpenCascade could not write the BRep file")
 
 
-def _shared_step(data: bytes, pts: np.ndarray, pairs) -> bytes:
-    """The STEP file's free edges as one edge-based wireframe on shared vertices."""
+def _shared_step(data: bytes, pts: np.ndarray, pairs, path: Path) -> bytes:
+    """The STEP file's free edges as one edge-based wireframe on shared vertices; OpenCascade's
+    own output (the same curves, meeting at identical points) with a warning should its form
+    ever differ from the one rewritten."""
+    import warnings
+
     from .step_wireframe import share_vertices
 
     size = float(np.linalg.norm(pts.max(0) - pts.min(0))) or 1.0
     tol = 1e-6 * size + 1e-9 * float(np.abs(pts).max())  # OpenCascade writes 12 digits
-    return share_vertices(data.decode("ascii"), pts, pairs, tol).encode("ascii")
+    try:
+        return share_vertices(data.decode("ascii"), pts, pairs, tol).encode("ascii")
+    except (ValueError, UnicodeDecodeError) as exc:
+        warnings.warn(f"{path}: junctions written as identical points, not shared vertices ({exc})",
+                      RuntimeWarning, stacklevel=3)
+        return data
 
 
 def write_cad(path, curves: Sequence, fmt: Optional[str] = None, units: str = "none") -> Path:
@@ -278,7 +287,7 @@ def write_cad(path, curves: Sequence, fmt: Optional[str] = None, units: str = "n
                 {"step": _write_step, "iges": _write_iges, "brep": _write_brep}[fmt](shape, tmp, units)
             data = Path(tmp).read_bytes()
         if fmt == "step" and len(pairs):
-            data = _shared_step(data, pts, pairs)
+            data = _shared_step(data, pts, pairs, path)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     with atomic_write(path, "wb") as fh:

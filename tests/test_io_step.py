@@ -291,3 +291,20 @@ def test_units_in_a_fresh_process(tmp_path):
             "save_step(sys.argv[1], [Curve.line([0, 0, 0], [1, 2, 3])], units='inch')")
     subprocess.run([sys.executable, "-c", code, str(out)], check=True, capture_output=True, timeout=120)
     assert "CONVERSION_BASED_UNIT('INCH'" in out.read_text()
+
+
+def test_an_unexpected_step_form_still_writes_the_curves(tmp_path, monkeypatch):
+    """Should OpenCascade's output ever differ from the form rewritten, the file is its output
+    as it is (junctions as identical points), with a warning naming the file."""
+    import nervecore.step_wireframe as sw
+
+    def refuse(*a, **k):
+        raise ValueError("unexpected form")
+
+    monkeypatch.setattr(sw, "share_vertices", refuse)
+    cs = _star()
+    with pytest.warns(RuntimeWarning, match="star.step.*identical points.*unexpected form"):
+        path = save_step(tmp_path / "star.step", cs)
+    shape = _read(path)
+    _match(cs, shape, 1e-7)
+    assert "GEOMETRIC_CURVE_SET" in path.read_text()
