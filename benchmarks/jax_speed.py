@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from model_speed import median, synthetic_part  # noqa: E402  (median: wall, CPU, fastest)
 
-from nervecore.model import ModelConfig, create_model, outputs_to_grid, prepare_inputs  # noqa: E402
+from nervecore.network import ModelConfig, create_model, outputs_to_grid, prepare_inputs  # noqa: E402
 
 
 def timed(fn) -> float:
@@ -40,7 +40,7 @@ def timed(fn) -> float:
 
 def parity(shape, resolution: int, width: int, path: Path) -> str:
     """Max |torch - JAX| of the outputs for one torch weights file loaded in both backends."""
-    from nervecore.model import load_model
+    from nervecore.network import load_model
 
     tm = create_model("torch", resolution=resolution, width=width)
     tm.fit([shape] * 5)

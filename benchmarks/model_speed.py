@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nervecore.model import create_model, outputs_to_grid, prepare_inputs
+from nervecore.network import create_model, outputs_to_grid, prepare_inputs
 
 
 @dataclass

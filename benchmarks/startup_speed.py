@@ -185,7 +185,7 @@ def _shapes(n: int = 4, points: int = 32768):
 def section_train(args) -> None:
     import torch
 
-    from nervecore.model import create_model
+    from nervecore.network import create_model
     from nervecore.threads import set_threads
 
     set_threads(1)
@@ -245,7 +245,7 @@ def _step_and_forward(model, inputs, targets, repeats):
 def section_ratios(args) -> None:
     import torch
 
-    from nervecore.model import create_model
+    from nervecore.network import create_model
     from nervecore.threads import set_threads
 
     set_threads(1)
@@ -275,7 +275,7 @@ def section_ratios(args) -> None:
 def section_threads(args) -> None:
     import torch
 
-    from nervecore.model import create_model
+    from nervecore.network import create_model
     from nervecore.threads import set_threads
 
     spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.spin)]

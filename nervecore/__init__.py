@@ -13,7 +13,8 @@ from . import metrics
 from .curves import Curve
 from .fitting import extract_curves
 from .grid import PWL, NerveGrid, Normalization, encode, normalization_for, to_pwl
-from .model import Model, create_model, load_model
+from .network import Model, create_model, load_model
+from . import model  # noqa: F401,E402  (compatibility: nervecore.model re-exports nervecore.network)
 from .pipeline import Result, extract, from_grid
 from .refine import refine
 

@@ -91,7 +91,7 @@ Predictor = Callable[[np.ndarray, List[np.ndarray]], NerveGrid]
 def network_predictor(model, tta: int = 1) -> Predictor:
     """``predict(points, curves)`` of a trained model (the curves are not looked at);
     ``tta`` > 1 averages that many symmetric copies (``Model.predict(points, tta=K)``)."""
-    from .model import check_tta
+    from .network import check_tta
 
     k = check_tta(tta)
     if k == 1:
@@ -102,7 +102,7 @@ def network_predictor(model, tta: int = 1) -> Predictor:
 def teacher_forced_grid(model, points, curves) -> NerveGrid:
     """The model's orientation and point predictions on every GT occupied cube (the training
     masks M_e = M_p), as a grid whose occupancy is the GT's: what the paper's C_e and D_p score."""
-    from .model import prepare_inputs, prepare_targets
+    from .network import prepare_inputs, prepare_targets
 
     inputs = prepare_inputs(points, model.config)
     targets = prepare_targets(curves, inputs.transform, model.resolution)

@@ -1,7 +1,8 @@
-"""Moved to :mod:`nervecore.network` (an interim alias while the module is split)."""
+"""Compatibility: the network's backend-neutral half lives in :mod:`nervecore.network` now.
 
-import sys
+``from nervecore.model import read_weights`` (and every other public name of the old module)
+keeps working for users' code; nervecore itself imports from :mod:`nervecore.network`.
+"""
 
-from .network import base as _base
-
-sys.modules[__name__] = _base
+from .network import *  # noqa: F401,F403
+from .network import __all__  # noqa: F401

@@ -1,7 +1,7 @@
 """The NerVE network's forward pass in plain NumPy: ``create_model("numpy")`` / ``load_model("numpy", ...)``.
 
 Prediction only (no training: use the torch or JAX backend for that), on the shared weight layout
-of :func:`nervecore.model.weight_shapes`, so any backend's weights file loads here. It needs no
+of :func:`nervecore.network.weight_shapes`, so any backend's weights file loads here. It needs no
 framework, so a command that only predicts (``nervecore extract``) starts without importing torch
 (about a second of its start-up on the measured machine). Tested against the torch backend to
 1e-5 (tests/test_numpy_backend.py).
@@ -13,7 +13,8 @@ The arithmetic is the documented network, in float32:
 - mean pooling into cubes as a sparse 0/1 (cubes x points) matrix product;
 - each 3x3x3 convolution as three matrix products (one per offset along the first grid axis) of
   the grid unfolded over the 3 x 3 offsets of the other two axes, channels-last;
-- the three decoders on the cubes they are asked for.
+- the three decoders on the cubes the shared forward flow (:meth:`nervecore.network.Model._forward`)
+  asks for.
 
 Matrix products run in NumPy's BLAS with :func:`nervecore.threads.network_threads` threads when
 ``threadpoolctl`` is installed (else BLAS's own default).
@@ -22,11 +23,11 @@ Matrix products run in NumPy's BLAS with :func:`nervecore.threads.network_thread
 from __future__ import annotations
 
 import contextlib
-from typing import Dict, Optional
+from typing import Dict
 
 import numpy as np
 
-from .model import Model, NetworkInputs, NetworkOutputs, Targets, lower_neighbours
+from .network import Model, NetworkInputs, Targets
 from .threads import network_threads
 
 __all__ = ["NumpyModel", "POINT_BLOCK"]
@@ -151,7 +152,7 @@ class NumpyModel(Model):
         order = np.argsort(cube, kind="stable")
         return csr_matrix((np.ones(len(cube), dtype=np.float32), order, indptr), shape=(r3, len(cube)))
 
-    def _encode(self, e: int, inputs: NetworkInputs) -> np.ndarray:
+    def _encoder(self, e: int, inputs: NetworkInputs) -> np.ndarray:
         """(r^3 + 1, C) cube features; the last row is zero ('outside the grid')."""
         r, c = inputs.resolution, self.config.width
         x = self._point_features(e, np.asarray(inputs.features, dtype=np.float32))
@@ -162,34 +163,20 @@ class NumpyModel(Model):
             g = self._conv3(g, f"encoder{e}.conv{i}")
         return np.concatenate([g.reshape(r**3, c), np.zeros((1, c), dtype=np.float32)])
 
-    # -- the forward pass ------------------------------------------------------------------
-    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
-        with _blas_threads(network_threads(training=False)):
-            return self._forward_threads(inputs, mask_e)
+    # -- the layers the shared forward flow (Model._forward) calls -------------------------
+    def _inference(self):
+        return _blas_threads(network_threads(training=False))
 
-    def _forward_threads(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray]) -> NetworkOutputs:
-        r, cfg = inputs.resolution, self.config
-        feats = [self._encode(e, inputs) for e in range(cfg.num_encoders)]
-        f_occ, f_ori, f_pnt = (feats[0],) * 3 if len(feats) == 1 else feats
-        n_dec = cfg.decoder_layers
-        flat_o = np.flatnonzero(inputs.mask_o)
-        occ_prob = np.zeros(r**3, dtype=np.float32)
-        occ_prob[flat_o] = _sigmoid(self._mlp(f_occ[flat_o], "occupancy", n_dec, False)[:, 0])
-        if mask_e is None:
-            mask_e = (occ_prob >= cfg.threshold).reshape(r, r, r)
-        mask_e = np.asarray(mask_e, dtype=bool).reshape(r, r, r)
-        flat_e = np.flatnonzero(mask_e)
-        ori_prob = np.zeros((r**3, 3), dtype=np.float32)
-        points = np.zeros((r**3, 3), dtype=np.float32)
-        if len(flat_e):
-            lower = lower_neighbours(flat_e, r)  # index r^3: the zero row
-            own = np.broadcast_to(f_ori[flat_e][:, None, :], (len(flat_e), 3, cfg.width))
-            pair = np.concatenate([own, f_ori[lower]], axis=-1).reshape(-1, 2 * cfg.width)
-            ori_prob[flat_e] = _sigmoid(self._mlp(pair, "orientation", n_dec, False)[:, 0]).reshape(-1, 3)
-            points[flat_e] = np.clip(self._mlp(f_pnt[flat_e], "point", n_dec, False), -1.0, 1.0)
-        return NetworkOutputs(
-            occupancy_prob=occ_prob.reshape(r, r, r),
-            orientation_prob=ori_prob.reshape(r, r, r, 3),
-            points=points.reshape(r, r, r, 3),
-            mask_e=mask_e,
-        )
+    def _encode(self, inputs: NetworkInputs) -> tuple:
+        feats = [self._encoder(e, inputs) for e in range(self.config.num_encoders)]
+        return (feats[0],) * 3 if len(feats) == 1 else tuple(feats)
+
+    def _decode_occupancy(self, f_occ: np.ndarray, flat_o: np.ndarray) -> np.ndarray:
+        return _sigmoid(self._mlp(f_occ[flat_o], "occupancy", self.config.decoder_layers, False)[:, 0])
+
+    def _decode_edges(self, f_ori: np.ndarray, f_pnt: np.ndarray, flat_e: np.ndarray, lower: np.ndarray) -> tuple:
+        c, n_dec = self.config.width, self.config.decoder_layers
+        own = np.broadcast_to(f_ori[flat_e][:, None, :], (len(flat_e), 3, c))
+        pair = np.concatenate([own, f_ori[lower]], axis=-1).reshape(-1, 2 * c)  # lower r^3: the zero row
+        ori = _sigmoid(self._mlp(pair, "orientation", n_dec, False)[:, 0]).reshape(-1, 3)
+        return ori, np.clip(self._mlp(f_pnt[flat_e], "point", n_dec, False), -1.0, 1.0)

@@ -156,7 +156,7 @@ def extract(
     ``tta`` > 1 averages the network over that many symmetric copies of the cloud
     (``Model.predict(points, tta=K)``; 1 = off).
     """
-    from .model import check_points, check_tta, load_model
+    from .network import check_points, check_tta, load_model
     from .grid import check_scale
 
     pts = check_points(points)

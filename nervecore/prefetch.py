@@ -23,8 +23,8 @@ _STATE: dict = {}  # per worker process: the sample sequence and the config (set
 
 def prepare_sample(sample, config) -> tuple:
     """(NetworkInputs, Targets) of an object with ``points`` and ``curves`` (input frame); a
-    :class:`~nervecore.model.PreparedSample` passes through."""
-    from .model import PreparedSample, prepare_inputs, prepare_targets
+    :class:`~nervecore.network.PreparedSample` passes through."""
+    from .network import PreparedSample, prepare_inputs, prepare_targets
 
     if isinstance(sample, PreparedSample):
         if sample.inputs.resolution != config.resolution:

@@ -23,9 +23,9 @@ pytest.importorskip("optax")
 
 from nervecore import NerveGrid  # noqa: E402
 from nervecore.cli import main  # noqa: E402
-from nervecore.model import (  # noqa: E402
+from nervecore.network import (  # noqa: E402
     Model,
-    _backend_class,
+    backend_class,
     create_model,
     init_weights,
     load_model,
@@ -37,7 +37,7 @@ from .shapes import Shape, box_shape  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
-_backend_class("jax")  # imports backends/nervecore_jax from a source checkout when not installed
+backend_class("jax")  # imports backends/nervecore_jax from a source checkout when not installed
 njax = importlib.import_module("nervecore_jax")
 network = importlib.import_module("nervecore_jax.network")
 
@@ -316,7 +316,7 @@ def test_missing_jax_or_optax_names_the_extra():
     code = textwrap.dedent(
         """
         import sys
-        from nervecore.model import create_model
+        from nervecore.network import create_model
         for missing in ("jax", "optax"):
             for m in [m for m in sys.modules if m.split(".")[0] in (missing, "nervecore_jax")]:
                 del sys.modules[m]

@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from nervecore import NerveGrid  # noqa: E402
-from nervecore.model import (  # noqa: E402
+from nervecore.network import (  # noqa: E402
     Model,
     ModelConfig,
     create_model,

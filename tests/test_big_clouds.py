@@ -8,15 +8,16 @@ import dataclasses
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-import nervecore.model as model_module
+import nervecore.network.inputs as model_module
 from nervecore.grid import cube_index
 from nervecore.metrics import surface_mask
-from nervecore.model import ModelConfig, default_weights_path, prepare_inputs
+from nervecore.network import ModelConfig, default_weights_path, prepare_inputs
 
 from .shapes import box_shape
 
@@ -74,7 +75,7 @@ def test_prediction_memory_per_point_is_bounded():
         """
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
-                         cwd=str(model_module.Path(__file__).resolve().parents[1]))
+                         cwd=str(Path(__file__).resolve().parents[1]))
     assert out.returncode == 0, out.stderr
     assert float(out.stdout.split()[-1]) < 1024
 
@@ -93,7 +94,7 @@ def test_big_cloud_curves_match_its_subsample_under_the_input_policy():
 
     import importlib.util
 
-    path = model_module.Path(__file__).resolve().parents[1] / "benchmarks" / "model_speed.py"
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "model_speed.py"
     spec = importlib.util.spec_from_file_location("model_speed_bench", path)
     bench = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = bench  # (its dataclass looks itself up there)

@@ -12,7 +12,7 @@ from nervecore.cli import main
 from nervecore.data import Dataset, Shape, load_sample, save_sample
 from nervecore.data.shape import normalize_together
 from nervecore.data.shard import Shard, _draw, is_shard, pack, select, write_shard
-from nervecore.model import ModelConfig, default_weights_path, load_model, prepare_inputs, prepare_targets
+from nervecore.network import ModelConfig, default_weights_path, load_model, prepare_inputs, prepare_targets
 
 
 def _box(n, seed, size):

@@ -9,7 +9,7 @@ import pytest
 import nervecore
 from nervecore.evaluation import curve_points
 from nervecore.metrics import curve_distances, resample_curves
-from nervecore.model import default_weights_path
+from nervecore.network import default_weights_path
 from nervecore.samples import plate_with_hole
 
 pytestmark = pytest.mark.skipif(not default_weights_path(32).is_file(), reason="no packaged weights")

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from nervecore.cli import main
 from nervecore.data import read_points
 from nervecore.grid import NerveGrid
-from nervecore.model import ModelConfig, init_weights, read_weights, write_weights
+from nervecore.network import ModelConfig, init_weights, read_weights, write_weights
 
 PTS = np.random.default_rng(0).uniform(-1, 1, (120, 3)).astype(np.float32)
 TINY = ModelConfig(resolution=8, width=4, k=4, point_layers=1, conv_layers=1, decoder_layers=2)

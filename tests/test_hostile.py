@@ -18,7 +18,7 @@ import nervecore
 from nervecore.atomic import TEMP_PREFIX, atomic_write, clean_stale, staged, temp_path
 from nervecore.cli import main
 from nervecore.grid import NerveGrid
-from nervecore.model import ModelConfig, init_weights, read_weights, write_weights
+from nervecore.network import ModelConfig, init_weights, read_weights, write_weights
 from nervecore.samples import plate_with_hole
 from tests.hostile import make_corpus
 
@@ -121,7 +121,7 @@ def test_output_problems_are_found_before_any_network_work(tmp_path, cloud, tiny
         raise AssertionError("the network ran before the output locations were checked")
 
     monkeypatch.setattr(nervecore.pipeline, "extract", no_work)
-    monkeypatch.setattr(nervecore.model, "read_weights", no_work)
+    monkeypatch.setattr(nervecore.network.registry, "read_weights", no_work)
     for extra, fragments in _output_cases(tmp_path, cloud):
         rc, _, err = cli(["extract", cloud, "--weights", tiny_weights] + extra, capsys)
         one_line_error(rc, err, *fragments)

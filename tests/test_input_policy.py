@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from nervecore.input_policy import voxel_representatives, voxel_representatives_naive
 from nervecore.metrics import surface_mask
-from nervecore.model import ModelConfig, prepare_inputs
+from nervecore.network import ModelConfig, prepare_inputs
 
 from .shapes import box_shape
 
@@ -75,7 +75,7 @@ def test_weights_from_before_the_policy_keep_every_point(tmp_path):
     with the policy off; files written now record their policy."""
     import json
 
-    from nervecore.model import init_weights, read_weights, write_weights
+    from nervecore.network import init_weights, read_weights, write_weights
 
     cfg = ModelConfig(resolution=16, width=8)
     path = write_weights(tmp_path / "new.npz", cfg, init_weights(cfg))

@@ -1,8 +1,10 @@
-"""The layout of the geometry stages (grid/, refine/, fitting/): each can be read alone.
+"""The layout of the pipeline's stages (grid/, refine/, fitting/, network/): each can be read alone.
 
-Checked statically on the source: no import circles among their modules, no module over 600
-lines, no private name imported from another sub-package, no ``object.__setattr__`` outside
-a class's own ``__post_init__`` (frozen public types are never patched from outside).
+Checked statically on the source: no import circles among their modules (nor through the rest
+of the package into network/), no module over 600 lines, no private name imported from another
+sub-package (the backends and the rest of nervecore take only public names of network/), no
+``object.__setattr__`` outside a class's own ``__post_init__`` (frozen public types are never
+patched from outside), and the backends supply layers only (no forward flow of their own).
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "nervecore"
-STAGES = ("grid", "refine", "fitting")
+STAGES = ("grid", "refine", "fitting", "network")
+BACKENDS = ROOT.parent / "backends"
 
 
 def _modules():
@@ -117,3 +120,86 @@ def test_import_nervecore_exposes_io_and_data():
     assert callable(nervecore.io.save_curves) and callable(nervecore.io.load_curves)
     assert callable(nervecore.data.read_points)
     assert {"io", "data"} <= set(nervecore.__all__) and {"io", "data"} <= set(dir(nervecore))
+
+
+def _package_modules():
+    """Every module of nervecore (stages included) and of the backends, by dotted name."""
+    out = {}
+    for f in sorted(ROOT.rglob("*.py")):
+        parts = ("nervecore",) + f.relative_to(ROOT).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    for f in sorted(BACKENDS.rglob("*.py")):
+        parts = f.relative_to(BACKENDS).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    return out
+
+
+def test_no_import_circle_runs_through_network():
+    mods = _package_modules()
+    graph = {}
+    for name, path in mods.items():
+        deps = set()
+        for base, names in _imports(name, path, top_level_only=True):
+            for cand in [f"{base}.{n}" for n in names] + [base]:
+                if cand in mods and cand != name:
+                    deps.add(cand)
+                    break
+        graph[name] = deps
+
+    def reaches(start, goal):
+        seen, todo = set(), [start]
+        while todo:
+            m = todo.pop()
+            for d in graph.get(m, ()):
+                if d == goal:
+                    return True
+                if d not in seen:
+                    seen.add(d)
+                    todo.append(d)
+        return False
+
+    network = [m for m in mods if m == "nervecore.network" or m.startswith("nervecore.network.")]
+    assert len(network) >= 8
+    bad = [m for m in network if reaches(m, m)]
+    assert not bad, f"import circles through {bad}"
+
+
+def test_no_private_network_names_outside_network():
+    bad = []
+    for name, path in _package_modules().items():
+        if name.startswith("nervecore.network"):
+            continue
+        for base, names in _imports(name, path, top_level_only=False):
+            if base == "nervecore.network" or base.startswith("nervecore.network."):
+                if any(p.startswith("_") for p in base.split(".")[2:]) or any(n.startswith("_") and not n.startswith("__") for n in names):
+                    bad.append(f"{name}: from {base} import {names}")
+    assert not bad, bad
+
+
+def test_backends_supply_layers_not_the_forward_flow():
+    """The masking sequence lives once, in Model._forward; a backend defines the layer hooks."""
+    from nervecore.network import Model
+
+    hooks = {"_encode", "_decode_occupancy", "_decode_edges"}
+    for path in [ROOT / "numpy_backend.py", BACKENDS / "nervecore_torch" / "model.py",
+                 BACKENDS / "nervecore_jax" / "model.py"]:
+        tree = ast.parse(path.read_text())
+        cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name.endswith("Model"))
+        methods = {f.name for f in cls.body if isinstance(f, ast.FunctionDef)}
+        assert hooks <= methods, (path.name, hooks - methods)
+        assert not methods & {"_forward", "predict", "predict_inputs", "fit"}, (path.name, methods)
+    assert "mask_e = " in ast.get_source_segment(
+        (ROOT / "network" / "base.py").read_text(),
+        next(f for f in ast.walk(ast.parse((ROOT / "network" / "base.py").read_text()))
+             if isinstance(f, ast.FunctionDef) and f.name == "_forward"))
+    assert Model._forward.__qualname__ == "Model._forward"
+
+
+def test_nervecore_model_is_a_thin_compatibility_module():
+    import nervecore.model
+    import nervecore.network
+
+    assert len((ROOT / "model.py").read_text().splitlines()) <= 20
+    assert set(nervecore.model.__all__) == set(nervecore.network.__all__)
+    for name in nervecore.network.__all__:
+        assert getattr(nervecore.model, name) is getattr(nervecore.network, name)

@@ -1,4 +1,4 @@
-"""The backend-neutral half of the network (nervecore.model): inputs, masks, weights, registry.
+"""The backend-neutral half of the network (nervecore.network): inputs, masks, weights, registry.
 
 None of these tests needs a framework; the torch backend has its own file.
 """
@@ -18,11 +18,11 @@ from hypothesis import strategies as st
 from nervecore import NerveGrid, normalization_for
 from nervecore.metrics import surface_mask
 from .shapes import box_shape as _box_shape
-from nervecore.model import (
+from nervecore.network import (
     ModelConfig,
     NetworkInputs,
     NetworkOutputs,
-    _BUILTIN_BACKENDS,
+    BUILTIN_BACKENDS,
     available_backends,
     check_points,
     create_model,
@@ -54,7 +54,7 @@ def test_model_module_imports_no_framework():
         """
         import sys
         import nervecore, nervecore.model
-        nervecore.model.available_backends()
+        nervecore.network.available_backends()
         bad = [m for m in ("torch", "jax", "nervecore_torch", "nervecore_jax") if m in sys.modules]
         assert not bad, bad
         """
@@ -144,7 +144,7 @@ def test_registry_errors(monkeypatch, tmp_path):
     assert {"torch", "jax"} <= set(available_backends())
     with pytest.raises(ValueError, match="unknown backend 'tensorflow'"):
         create_model("tensorflow")
-    monkeypatch.setitem(_BUILTIN_BACKENDS, "fake", ("nervecore_fake_backend_xyz:Model", "fake", "fakeframework"))
+    monkeypatch.setitem(BUILTIN_BACKENDS, "fake", ("nervecore_fake_backend_xyz:Model", "fake", "fakeframework"))
     with pytest.raises(ImportError, match=r"pip install nervecore\[fake\]"):
         create_model("fake")
     # The backend package exists but its framework does not.
@@ -153,7 +153,7 @@ def test_registry_errors(monkeypatch, tmp_path):
     (pkg / "__init__.py").write_text("import fakeframework_not_installed_xyz\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setitem(
-        _BUILTIN_BACKENDS, "fake2", ("nervecore_fake_backend_abc:Model", "fake2", "fakeframework_not_installed_xyz")
+        BUILTIN_BACKENDS, "fake2", ("nervecore_fake_backend_abc:Model", "fake2", "fakeframework_not_installed_xyz")
     )
     with pytest.raises(ImportError, match=r"needs fakeframework_not_installed_xyz.*pip install nervecore\[fake2\]"):
         create_model("fake2")
@@ -161,9 +161,9 @@ def test_registry_errors(monkeypatch, tmp_path):
 
 def test_load_model_without_weights_is_a_clear_error(tmp_path, monkeypatch):
     pytest.importorskip("torch")
-    import nervecore.model as model_module
+    import nervecore.network.registry as model_module
 
-    monkeypatch.setattr(model_module, "_WEIGHTS_DIR", tmp_path)  # a checkout without the weights
+    monkeypatch.setattr(model_module, "WEIGHTS_DIR", tmp_path)  # a checkout without the weights
     with pytest.raises(FileNotFoundError, match="no packaged default weights.*default-r32.npz"):
         load_model("torch")
 

@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("torch")
 
 from nervecore.cli import main  # noqa: E402
-from nervecore.model import load_model, read_weights  # noqa: E402
+from nervecore.network import load_model, read_weights  # noqa: E402
 
 
 def _box(n, seed, size):
@@ -106,7 +106,7 @@ def test_train_refuses_the_dev_set_as_training_data(abc_dev_dir, tmp_path, capsy
 def test_mid_epoch_checkpoints_resume_the_same_run(data, tmp_path, monkeypatch):
     """A run interrupted after a mid-epoch checkpoint and resumed ends with the weights and
     the weight average of the same run done in one go (same shuffled epoch, same draws)."""
-    import nervecore.model as model_module
+    import nervecore.network as model_module
 
     d, _ = data  # 3 shapes: 3 steps an epoch, a checkpoint after step 2 of each
     opts = ["--val", "none", "--checkpoint-every", "2", "--ema", "0.9", "--augment", "symmetry,scan"] + ARGS
@@ -238,7 +238,7 @@ def test_ema_is_the_exponential_average_of_the_step_weights():
     ema <- d * ema + (1 - d) * weights after every step."""
     from types import SimpleNamespace
 
-    from nervecore.model import create_model
+    from nervecore.network import create_model
 
     samples = [SimpleNamespace(points=p, curves=list(c)) for p, c in (_box(800, s, (1.0 + 0.2 * s, 1.0, 0.7)) for s in range(3))]
     model = create_model("torch", resolution=16, width=8, seed=0)

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from nervecore.model import available_backends, create_model, default_weights_path, load_model, prepare_inputs
+from nervecore.network import available_backends, create_model, default_weights_path, load_model, prepare_inputs
 
 from .shapes import box_shape
 

@@ -13,7 +13,7 @@ pytest.importorskip("torch")
 pytest.importorskip("jax")
 pytest.importorskip("optax")
 
-from nervecore.model import create_model, load_model, prepare_inputs  # noqa: E402
+from nervecore.network import create_model, load_model, prepare_inputs  # noqa: E402
 from .shapes import box_shape  # noqa: E402
 
 ATOL = 1e-4  # the tolerance on probabilities and cube-local points (float32)

@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from nervecore.cli import main  # noqa: E402
-from nervecore.model import create_model, read_weights  # noqa: E402
+from nervecore.network import create_model, read_weights  # noqa: E402
 from nervecore.sampler import epoch_order, num_steps, step_indices  # noqa: E402
 
 from .shapes import box_shape  # noqa: E402
@@ -118,7 +118,7 @@ from nervecore.cli import main
 assert main(["train", "--backend", "jax", "--devices", "2", "--batch-size", "2", "--data", sys.argv[2], "--out",
              sys.argv[3], "--epochs", "1", "--resolution", "8", "--width", "4", "--val", "none", "--quiet"]) == 0
 assert json.loads(open(sys.argv[3] + "/log.jsonl").readline())["steps"] == 2  # 5 shapes, global batch 4
-from nervecore.model import create_model
+from nervecore.network import create_model
 import jax
 assert len(jax.devices()) == 2, jax.devices()
 shapes = [box_shape(400 + 200 * s, s, size=(1 + 0.3 * s, 1, 0.7)) for s in range(5)]

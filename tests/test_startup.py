@@ -15,7 +15,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from nervecore.model import create_model, load_model, read_weights  # noqa: E402
+from nervecore.network import create_model, load_model, read_weights  # noqa: E402
 
 from .shapes import box_shape  # noqa: E402
 

@@ -78,17 +78,17 @@ def test_auto_discounts_this_process_own_cpu(monkeypatch):
 
 def test_torch_runs_with_the_set_count_and_restores_it():
     torch = pytest.importorskip("torch")
-    from nervecore.model import create_model
+    from nervecore.network import create_model
 
     model = create_model("torch", resolution=8, width=4)
     seen = []
-    inner = model._forward_threads
+    inner = model._encode
 
     def spy(*a, **k):
         seen.append(torch.get_num_threads())
         return inner(*a, **k)
 
-    model._forward_threads = spy
+    model._encode = spy
     before = torch.get_num_threads()
     pts = box_shape(300).points
     model.predict(pts)
@@ -108,7 +108,7 @@ def test_one_jax_thread_sets_the_xla_flags_before_jax_is_imported(tmp_path):
         from nervecore import threads
         threads.set_threads(1)
         assert "jax" not in sys.modules
-        from nervecore.model import create_model
+        from nervecore.network import create_model
         from tests.shapes import box_shape
         m = create_model("jax", resolution=8, width=4)
         m.predict(box_shape(300).points)

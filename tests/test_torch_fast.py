@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import nervecore_torch.network as network  # noqa: E402
-from nervecore.model import ModelConfig, create_model, prepare_inputs, prepare_targets  # noqa: E402
+from nervecore.network import ModelConfig, create_model, prepare_inputs, prepare_targets  # noqa: E402
 from nervecore_torch.model import losses  # noqa: E402
 from nervecore_torch.network import NerveNet  # noqa: E402
 

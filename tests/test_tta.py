@@ -18,7 +18,7 @@ import nervecore  # noqa: E402
 from nervecore.cli import main  # noqa: E402
 from nervecore.evaluation import network_predictor  # noqa: E402
 from nervecore.grid import lower_neighbour_occupied  # noqa: E402
-from nervecore.model import prepare_inputs  # noqa: E402
+from nervecore.network import prepare_inputs  # noqa: E402
 from nervecore.symmetry import apply_to_cubes, apply_to_grid_arrays, invert, signed_permutations  # noqa: E402
 from nervecore.grid import Normalization  # noqa: E402
 

@@ -1,7 +1,7 @@
 """The NerVE network in JAX: the layers, forward pass, losses and optax Adam step, nothing else.
 
 Inputs, masks, weights files and the conversion to a :class:`nervecore.NerveGrid` come from
-:mod:`nervecore.model`; use ``nervecore.create_model("jax", ...)`` rather than this package.
+:mod:`nervecore.network`; use ``nervecore.create_model("jax", ...)`` rather than this package.
 Weights are the shared layout, so a torch model's file loads here and back.
 """
 

@@ -1,6 +1,6 @@
-"""``JaxModel``: the :class:`nervecore.model.Model` hooks in JAX (jit-compiled forward, masked
-losses, optax Adam), with inputs padded to size buckets so clouds of different sizes reuse
-the compiled functions.
+"""``JaxModel``: the :class:`nervecore.network.Model` hooks in JAX (jit-compiled layers of the shared
+forward flow, masked losses, optax Adam), with inputs padded to size buckets so clouds of
+different sizes reuse the compiled functions.
 
 Buckets: a cloud of N points is padded to :func:`point_bucket` (N) (the next of 4, 5, 6, 7 x a
 power of two, at least 256: at most 25 % padding, four compilations per octave of cloud
@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from nervecore.model import Model, ModelConfig, NetworkInputs, NetworkOutputs, Targets, lower_neighbours
+from nervecore.network import Model, ModelConfig, NetworkInputs, Targets, check_mask, lower_neighbours
 
 from . import network
 
@@ -153,13 +153,6 @@ def _cube_list(flat: np.ndarray, r: int):
     return idx, lower, weight
 
 
-def _check_mask(mask: np.ndarray, r: int, name: str) -> np.ndarray:
-    m = np.asarray(mask)
-    if m.shape != (r, r, r):
-        raise ValueError(f"{name} must have shape {(r, r, r)}, got {m.shape}")
-    return m.astype(bool)
-
-
 # ---------------------------------------------------------------------- the model
 class JaxModel(Model):
     """NerVE in JAX (float32, jit-compiled on JAX's default device), Adam from optax."""
@@ -189,32 +182,22 @@ class JaxModel(Model):
     def _set_weights(self, weights: Dict[str, np.ndarray]) -> None:
         self.params = {n: jnp.asarray(np.asarray(w, dtype=np.float32)) for n, w in weights.items()}
 
-    # -- inference -------------------------------------------------------------------
-    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
-        r = inputs.resolution
+    # -- the layers the shared forward flow (Model._forward) calls -------------------------
+    def _encode(self, inputs: NetworkInputs) -> tuple:
         feats = _encode(self.params, *_point_arrays(inputs), config=self._key)
-        f_occ, f_ori, f_pnt = (feats[0],) * 3 if len(feats) == 1 else feats
-        flat_o = np.flatnonzero(inputs.mask_o)
-        idx_o, _, _ = _cube_list(flat_o, r)
-        occ_prob = np.zeros(r**3, dtype=np.float32)
-        occ_prob[flat_o] = np.asarray(_occupancy(self.params, f_occ, idx_o, config=self._key))[: len(flat_o)]
-        if mask_e is None:
-            mask_e = (occ_prob >= self.config.threshold).reshape(r, r, r)
-        mask_e = _check_mask(mask_e, r, "mask_e")
-        flat_e = np.flatnonzero(mask_e)
-        ori_prob = np.zeros((r**3, 3), dtype=np.float32)
-        points = np.zeros((r**3, 3), dtype=np.float32)
-        if len(flat_e):
-            idx_e, lower_e, _ = _cube_list(flat_e, r)
-            ori, pnt = _edges(self.params, f_ori, f_pnt, idx_e, lower_e, config=self._key)
-            ori_prob[flat_e] = np.asarray(ori)[: len(flat_e)]
-            points[flat_e] = np.asarray(pnt)[: len(flat_e)]
-        return NetworkOutputs(
-            occupancy_prob=occ_prob.reshape(r, r, r),
-            orientation_prob=ori_prob.reshape(r, r, r, 3),
-            points=points.reshape(r, r, r, 3),
-            mask_e=mask_e,
-        )
+        return (feats[0],) * 3 if len(feats) == 1 else feats
+
+    def _decode_occupancy(self, f_occ, flat_o: np.ndarray) -> np.ndarray:
+        idx_o = _pad(flat_o.astype(np.int32), cube_bucket(len(flat_o), self.config.resolution), self.config.resolution**3)
+        return np.asarray(_occupancy(self.params, f_occ, idx_o, config=self._key))[: len(flat_o)]
+
+    def _decode_edges(self, f_ori, f_pnt, flat_e: np.ndarray, lower: np.ndarray) -> tuple:
+        r = self.config.resolution
+        size = cube_bucket(len(flat_e), r)
+        idx_e = _pad(flat_e.astype(np.int32), size, r**3)
+        lower_e = _pad(lower.astype(np.int32), size, r**3)
+        ori, pnt = _edges(self.params, f_ori, f_pnt, idx_e, lower_e, config=self._key)
+        return np.asarray(ori)[: len(flat_e)], np.asarray(pnt)[: len(flat_e)]
 
     # -- training --------------------------------------------------------------------
     def _batch(self, inputs: NetworkInputs, targets: Targets) -> Dict[str, np.ndarray]:
@@ -225,7 +208,7 @@ class JaxModel(Model):
         # M_e bucket) instead of per (point, M_o, M_e) bucket triple, for a small dense decoder.
         idx_o = np.arange(r**3, dtype=np.int32)
         w_o = np.asarray(inputs.mask_o, dtype=np.float32).reshape(-1)
-        flat_e = np.flatnonzero(_check_mask(targets.mask_e, r, "targets.mask_e"))
+        flat_e = np.flatnonzero(check_mask(targets.mask_e, r, "targets.mask_e"))
         idx_e, lower_e, w_e = _cube_list(flat_e, r)
         occ = np.asarray(targets.occupancy, dtype=np.float32).reshape(-1)
         ori = np.asarray(targets.orientation, dtype=np.float32).reshape(-1, 3)

@@ -1,7 +1,7 @@
 """NerVE layers as pure JAX functions (paper Sec. 3.2, supplement A.1).
 
 Parameters are a flat dict ``name -> array`` in exactly the shared layout of
-:func:`nervecore.model.weight_shapes` (dense ``y = x @ W + b`` with ``W`` (in, out); 3x3x3
+:func:`nervecore.network.weight_shapes` (dense ``y = x @ W + b`` with ``W`` (in, out); 3x3x3
 convolutions DHWIO cross-correlations, zero padding 1), so no conversion is needed to read or
 write weights files. Every function here works on padded, fixed-size arrays (see
 :mod:`nervecore_jax.model`): padded points carry cube index ``r^3`` and are dropped by the
@@ -15,7 +15,7 @@ from typing import Dict, Tuple
 import jax
 import jax.numpy as jnp
 
-from nervecore.model import ModelConfig
+from nervecore.network import ModelConfig
 
 __all__ = [
     "conv3x3x3",

@@ -1,14 +1,16 @@
-"""``TorchModel``: the :class:`nervecore.model.Model` hooks in torch (forward, masked losses, Adam)."""
+"""``TorchModel``: the :class:`nervecore.network.Model` hooks in torch (the layers of the shared
+forward flow, masked losses, Adam)."""
 
 from __future__ import annotations
 
+import contextlib
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from nervecore.model import Model, NetworkInputs, NetworkOutputs, Targets, lower_neighbours
+from nervecore.network import Model, NetworkInputs, Targets, lower_neighbours
 from nervecore.threads import network_threads, torch_threads
 
 from .network import NerveNet, from_layout, to_layout
@@ -162,43 +164,31 @@ class TorchModel(Model):
             for name, (p, kind) in self._layout.items():
                 p.copy_(from_layout(torch.from_numpy(np.asarray(weights[name], dtype=np.float32)), kind).to(p.device))
 
-    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
-        with torch_threads(torch, network_threads(training=False)):
-            return self._forward_threads(inputs, mask_e)
+    # -- the layers the shared forward flow (Model._forward) calls -------------------------
+    @contextlib.contextmanager
+    def _inference(self):
+        with torch_threads(torch, network_threads(training=False)), torch.inference_mode():
+            self.net.eval()
+            yield
 
-    def _forward_threads(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray]) -> NetworkOutputs:
-        r = inputs.resolution
-        self.net.eval()
-        dev = self.device
-        t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
-        with torch.inference_mode():
-            f_occ, f_ori, f_pnt = self.net.encode(*_tensors(inputs, dev))
-            flat_o = np.flatnonzero(inputs.mask_o)
-            occ = torch.sigmoid(self.net.decode_occupancy(f_occ, t(flat_o))).cpu().numpy()
-            occ_prob = np.zeros(r**3, dtype=np.float32)
-            occ_prob[flat_o] = occ
-            if mask_e is None:
-                mask_e = (occ_prob >= self.config.threshold).reshape(r, r, r)
-            flat_e = np.flatnonzero(mask_e)
-            ori_prob = np.zeros((r**3, 3), dtype=np.float32)
-            points = np.zeros((r**3, 3), dtype=np.float32)
-            if len(flat_e):
-                idx_e, lower = t(flat_e), t(lower_neighbours(flat_e, r))
-                ori_prob[flat_e] = torch.sigmoid(self.net.decode_orientation(f_ori, idx_e, lower)).cpu().numpy()
-                points[flat_e] = self.net.decode_point(f_pnt, idx_e).clamp(-1.0, 1.0).cpu().numpy()
-        return NetworkOutputs(
-            occupancy_prob=occ_prob.reshape(r, r, r),
-            orientation_prob=ori_prob.reshape(r, r, r, 3),
-            points=points.reshape(r, r, r, 3),
-            mask_e=np.asarray(mask_e, dtype=bool).reshape(r, r, r),
-        )
+    def _tensor(self, a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(a)).to(self.device)
+
+    def _encode(self, inputs: NetworkInputs) -> tuple:
+        return self.net.encode(*_tensors(inputs, self.device))
+
+    def _decode_occupancy(self, f_occ, flat_o: np.ndarray) -> np.ndarray:
+        return torch.sigmoid(self.net.decode_occupancy(f_occ, self._tensor(flat_o))).cpu().numpy()
+
+    def _decode_edges(self, f_ori, f_pnt, flat_e: np.ndarray, lower: np.ndarray) -> tuple:
+        idx_e = self._tensor(flat_e)
+        ori = torch.sigmoid(self.net.decode_orientation(f_ori, idx_e, self._tensor(lower))).cpu().numpy()
+        return ori, self.net.decode_point(f_pnt, idx_e).clamp(-1.0, 1.0).cpu().numpy()
 
     #: Mixed precision (bf16 autocast of the forward pass) on CUDA; set by ``nervecore train --amp``.
     amp: bool = False
 
     def _autocast(self):
-        import contextlib
-
         if not self.amp:
             return contextlib.nullcontext()
         if self.device.type != "cuda":

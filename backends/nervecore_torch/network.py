@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from nervecore.model import ModelConfig
+from nervecore.network import ModelConfig
 
 __all__ = ["NerveNet", "Encoder", "MLP", "point_mlp_max", "POINT_BLOCK"]
 
@@ -213,7 +213,7 @@ class NerveNet(nn.Module):
         """Raw (unclipped) cube-local edge points (n, 3)."""
         return self.point(feat[idx])
 
-    # -- the shared weight layout (nervecore.model.weight_shapes) ------------------------
+    # -- the shared weight layout (nervecore.network.weight_shapes) ------------------------
     def named_layout(self) -> Dict[str, Tuple[nn.Parameter, str]]:
         """Layout name -> (parameter, kind) with kind 'dense', 'conv' or 'bias'."""
         out: Dict[str, Tuple[nn.Parameter, str]] = {}

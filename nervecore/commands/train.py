@@ -191,7 +191,7 @@ def validate(model, shapes: List[tuple], spacing: float = 0.01) -> Dict[str, obj
     """
     from nervecore import PWL, to_pwl
     from nervecore.metrics import curve_distances, grid_metrics, resample_curves
-    from nervecore.model import prepare_targets
+    from nervecore.network import prepare_targets
 
     rows, failures = [], []
     for name, points, curves in shapes:
@@ -295,7 +295,7 @@ def _plot_log(args, log: Path, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from nervecore.cli import UsageError
     from nervecore.data import Dataset
-    from nervecore.model import create_model, load_model
+    from nervecore.network import create_model, load_model
 
     from nervecore import distributed
 
@@ -407,7 +407,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--checkpoint-every must be >= 0, got {args.checkpoint_every}")
     ema_path = out / "ema.npz"
     if args.ema and args.resume and ema_path.is_file():
-        from nervecore.model import read_weights
+        from nervecore.network import read_weights
 
         model.ema = read_weights(ema_path)[1]
     if args.augment != "none":
@@ -603,7 +603,7 @@ def _init_model(args, arch: dict):
     import dataclasses
 
     from nervecore.cli import UsageError
-    from nervecore.model import _backend_class, read_weights
+    from nervecore.network import backend_class, read_weights
 
     config, weights, _, _ = read_weights(args.init)
     clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k not in _INIT_FREE and getattr(config, k) != v}
@@ -611,7 +611,7 @@ def _init_model(args, arch: dict):
         what = ", ".join(f"{k}={v} (--init weights: {c})" for k, (v, c) in clash.items())
         raise UsageError(f"--init: options differ from the weights' architecture: {what}")
     config = dataclasses.replace(config, **{k: arch[k] for k in _INIT_FREE if k in arch})
-    return _backend_class(args.backend)(config, seed=args.seed, weights=weights)
+    return backend_class(args.backend)(config, seed=args.seed, weights=weights)
 
 
 class _Cached:
@@ -624,7 +624,7 @@ class _Cached:
         return len(self.dataset)
 
     def __getitem__(self, i: int):
-        from nervecore.model import PreparedSample
+        from nervecore.network import PreparedSample
 
         if i not in self.store:
             self.store[i] = PreparedSample(*self.model.prepare(self.dataset[i]))
