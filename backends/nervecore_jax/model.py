@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from nervecore.network import Model, ModelConfig, NetworkInputs, Targets, check_mask, lower_neighbours
+from nervecore.network import Model, ModelConfig, NetworkInputs, Targets, training_cubes
 
 from . import network
 
@@ -144,11 +144,11 @@ def _point_arrays(inputs: NetworkInputs):
     return features, cube, np.asarray(inputs.inverse_count, dtype=np.float32)
 
 
-def _cube_list(flat: np.ndarray, r: int):
+def _cube_list(flat: np.ndarray, lower: np.ndarray, r: int):
     """Padded cube indices, their lower neighbours and 1/0 weights of a flat index list."""
     size = cube_bucket(len(flat), r)
     idx = _pad(flat.astype(np.int32), size, r**3)
-    lower = _pad(lower_neighbours(flat, r).astype(np.int32), size, r**3)
+    lower = _pad(lower.astype(np.int32), size, r**3)
     weight = _pad(np.ones(len(flat), np.float32), size, 0.0)
     return idx, lower, weight
 
@@ -192,10 +192,7 @@ class JaxModel(Model):
         return np.asarray(_occupancy(self.params, f_occ, idx_o, config=self._key))[: len(flat_o)]
 
     def _decode_edges(self, f_ori, f_pnt, flat_e: np.ndarray, lower: np.ndarray) -> tuple:
-        r = self.config.resolution
-        size = cube_bucket(len(flat_e), r)
-        idx_e = _pad(flat_e.astype(np.int32), size, r**3)
-        lower_e = _pad(lower.astype(np.int32), size, r**3)
+        idx_e, lower_e, _ = _cube_list(flat_e, lower, self.config.resolution)
         ori, pnt = _edges(self.params, f_ori, f_pnt, idx_e, lower_e, config=self._key)
         return np.asarray(ori)[: len(flat_e)], np.asarray(pnt)[: len(flat_e)]
 
@@ -208,11 +205,9 @@ class JaxModel(Model):
         # M_e bucket) instead of per (point, M_o, M_e) bucket triple, for a small dense decoder.
         idx_o = np.arange(r**3, dtype=np.int32)
         w_o = np.asarray(inputs.mask_o, dtype=np.float32).reshape(-1)
-        flat_e = np.flatnonzero(check_mask(targets.mask_e, r, "targets.mask_e"))
-        idx_e, lower_e, w_e = _cube_list(flat_e, r)
+        cubes = training_cubes(inputs, targets)  # M_e: the GT occupied cubes
+        idx_e, lower_e, w_e = _cube_list(cubes.flat_e, cubes.lower_e, r)
         occ = np.asarray(targets.occupancy, dtype=np.float32).reshape(-1)
-        ori = np.asarray(targets.orientation, dtype=np.float32).reshape(-1, 3)
-        pnt = np.asarray(targets.points, dtype=np.float32).reshape(-1, 3)
         return {
             "features": features,
             "cube": cube,
@@ -223,8 +218,8 @@ class JaxModel(Model):
             "idx_e": idx_e,
             "lower_e": lower_e,
             "w_e": w_e,
-            "gt_ori": _pad(ori[flat_e], len(idx_e), 0.0),
-            "gt_pnt": _pad(pnt[flat_e], len(idx_e), 0.0),
+            "gt_ori": _pad(np.asarray(cubes.gt_ori, dtype=np.float32), len(idx_e), 0.0),
+            "gt_pnt": _pad(np.asarray(cubes.gt_pnt, dtype=np.float32), len(idx_e), 0.0),
         }
 
     # -- batches and data parallelism ----------------------------------------------------

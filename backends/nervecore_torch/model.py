@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from nervecore.network import Model, NetworkInputs, Targets, lower_neighbours
+from nervecore.network import Model, NetworkInputs, Targets, training_cubes
 from nervecore.threads import network_threads, torch_threads
 
 from .network import NerveNet, from_layout, to_layout
@@ -20,25 +20,20 @@ __all__ = ["TorchModel", "losses", "batch_losses", "all_reduce_sum"]
 
 def losses(net: NerveNet, inputs: NetworkInputs, targets: Targets) -> Dict[str, torch.Tensor]:
     """The paper's masked losses: BCE on M_o (occupancy), BCE on M_e (3 faces per cube),
-    L1 (summed over xyz, cube-local units, before clipping) on M_p; M_e = M_p = GT occupancy."""
-    r = inputs.resolution
+    L1 (summed over xyz, cube-local units, before clipping) on M_p; M_e = M_p = GT occupancy
+    (the cubes of :func:`nervecore.network.training_cubes`)."""
     dev = next(net.parameters()).device
     t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dev)  # noqa: E731
     f_occ, f_ori, f_pnt = net.encode(*_tensors(inputs, dev))
-    flat_o = np.flatnonzero(inputs.mask_o)
-    flat_e = np.flatnonzero(targets.mask_e)
-    occ_logit = net.decode_occupancy(f_occ, t(flat_o))
-    gt_occ = t(targets.occupancy.reshape(-1)[flat_o])
-    l_o = F.binary_cross_entropy_with_logits(occ_logit, gt_occ)
-    if len(flat_e):
-        idx_e = t(flat_e)
-        lower = t(lower_neighbours(flat_e, r))
-        ori_logit = net.decode_orientation(f_ori, idx_e, lower)
-        gt_ori = t(targets.orientation.reshape(-1, 3)[flat_e])
-        l_e = F.binary_cross_entropy_with_logits(ori_logit, gt_ori)
+    cubes = training_cubes(inputs, targets)
+    occ_logit = net.decode_occupancy(f_occ, t(cubes.flat_o))
+    l_o = F.binary_cross_entropy_with_logits(occ_logit, t(cubes.gt_occ))
+    if len(cubes.flat_e):
+        idx_e = t(cubes.flat_e)
+        ori_logit = net.decode_orientation(f_ori, idx_e, t(cubes.lower_e))
+        l_e = F.binary_cross_entropy_with_logits(ori_logit, t(cubes.gt_ori))
         pnt = net.decode_point(f_pnt, idx_e)
-        gt_pnt = t(targets.points.reshape(-1, 3)[flat_e])
-        l_p = (pnt - gt_pnt).abs().sum(dim=1).mean()
+        l_p = (pnt - t(cubes.gt_pnt)).abs().sum(dim=1).mean()
     else:  # a shape without curves: only occupancy is learned
         l_e = l_p = occ_logit.new_zeros(())
     return {"loss": l_o + l_e + l_p, "occupancy": l_o, "orientation": l_e, "point": l_p}
@@ -60,18 +55,16 @@ def batch_losses(net: NerveNet, batch: List[Tuple[NetworkInputs, Targets]], coun
     f_occ, f_ori, f_pnt = net.encode(t(features), t(cube), t(inv), batch=b_n)
     idx_o, w_o, gt_o, idx_e, low_e, w_e, gt_e, gt_p = [], [], [], [], [], [], [], []
     for b, (inputs, targets) in enumerate(batch):
-        flat_o = np.flatnonzero(inputs.mask_o)
-        idx_o.append(flat_o + b * r3)
-        w_o.append(np.full(len(flat_o), 1.0 / (len(flat_o) * count), np.float32))
-        gt_o.append(targets.occupancy.reshape(-1)[flat_o])
-        flat_e = np.flatnonzero(targets.mask_e)
-        if len(flat_e):
-            low = lower_neighbours(flat_e, r)
-            idx_e.append(flat_e + b * r3)
-            low_e.append(np.where(low == r3, b_n * r3, low + b * r3))  # outside the grid: the zero row
-            w_e.append(np.full(len(flat_e), 1.0 / (len(flat_e) * count), np.float32))
-            gt_e.append(targets.orientation.reshape(-1, 3)[flat_e])
-            gt_p.append(targets.points.reshape(-1, 3)[flat_e])
+        c = training_cubes(inputs, targets)
+        idx_o.append(c.flat_o + b * r3)
+        w_o.append(np.full(len(c.flat_o), 1.0 / (len(c.flat_o) * count), np.float32))
+        gt_o.append(c.gt_occ)
+        if len(c.flat_e):
+            idx_e.append(c.flat_e + b * r3)
+            low_e.append(np.where(c.lower_e == r3, b_n * r3, c.lower_e + b * r3))  # outside the grid: the zero row
+            w_e.append(np.full(len(c.flat_e), 1.0 / (len(c.flat_e) * count), np.float32))
+            gt_e.append(c.gt_ori)
+            gt_p.append(c.gt_pnt)
     occ_logit = net.decode_occupancy(f_occ, t(np.concatenate(idx_o)))
     bce_o = F.binary_cross_entropy_with_logits(occ_logit.float(), t(np.concatenate(gt_o)), reduction="none")
     l_o = (bce_o * t(np.concatenate(w_o))).sum()

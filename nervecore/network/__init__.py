@@ -3,7 +3,7 @@
 - :mod:`.config`: :class:`ModelConfig`;
 - :mod:`.weights`: the shared weight layout and the weights file;
 - :mod:`.inputs`: :class:`NetworkInputs` of a cloud (normalisation, input policy, kNN, M_o);
-- :mod:`.targets`: :class:`Targets` of a shape's curves for training;
+- :mod:`.targets`: :class:`Targets` of a shape's curves, the cubes each decoder is trained on;
 - :mod:`.outputs`: :class:`NetworkOutputs` and their conversion to a :class:`~nervecore.NerveGrid`;
 - :mod:`.base`: :class:`Model`, prediction and the forward flow every backend shares;
 - :mod:`.training`: the ``fit`` loop (batches, ranks, resuming, warm-up, EMA);
@@ -16,7 +16,7 @@ from .inputs import NetworkInputs, check_points, lower_neighbours, prepare_input
 from .outputs import NetworkOutputs, check_mask, outputs_to_grid
 from .registry import (BUILTIN_BACKENDS, ENTRY_POINT_GROUP, available_backends, backend_class, create_model,
                        default_weights_path, load_model)
-from .targets import PreparedSample, Targets, check_curves_input, prepare_targets
+from .targets import PreparedSample, Targets, TrainingCubes, check_curves_input, prepare_targets, training_cubes
 from .weights import (MAX_WEIGHTS_BYTES, WEIGHTS_FORMAT, WEIGHTS_VERSION, check_weights, check_weights_file,
                       init_weights, read_weights, weight_shapes, write_weights)
 
@@ -34,6 +34,8 @@ __all__ = [
     "default_weights_path",
     "prepare_inputs",
     "prepare_targets",
+    "TrainingCubes",
+    "training_cubes",
     "init_weights",
     "weight_shapes",
     "read_weights",

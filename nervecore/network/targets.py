@@ -8,9 +8,10 @@ from typing import List
 import numpy as np
 
 from ..grid import NerveGrid, Normalization
-from .inputs import NetworkInputs
+from .inputs import NetworkInputs, lower_neighbours
+from .outputs import check_mask
 
-__all__ = ["Targets", "PreparedSample", "prepare_targets", "check_curves_input"]
+__all__ = ["Targets", "PreparedSample", "TrainingCubes", "training_cubes", "prepare_targets", "check_curves_input"]
 
 
 @dataclass(frozen=True)
@@ -63,3 +64,33 @@ def check_curves_input(curves) -> List[np.ndarray]:
 
     return check_finite_polylines(curves)
 
+
+
+@dataclass(frozen=True)
+class TrainingCubes:
+    """Which cubes each decoder is trained on, and their ground truth, for one shape: occupancy
+    on M_o (``flat_o``, ``gt_occ`` (n_o,)); orientation and point on M_e = M_p, the GT occupied
+    cubes (teacher forcing: ``flat_e``, their ``lower_e`` neighbours (n_e, 3) as in
+    :func:`~nervecore.network.lower_neighbours`, ``gt_ori`` (n_e, 3), ``gt_pnt`` (n_e, 3))."""
+
+    flat_o: np.ndarray
+    gt_occ: np.ndarray
+    flat_e: np.ndarray
+    lower_e: np.ndarray
+    gt_ori: np.ndarray
+    gt_pnt: np.ndarray
+
+
+def training_cubes(inputs: NetworkInputs, targets: Targets) -> TrainingCubes:
+    """The masks of the paper's losses, the same for every backend (see :class:`TrainingCubes`)."""
+    r = inputs.resolution
+    flat_o = np.flatnonzero(inputs.mask_o)
+    flat_e = np.flatnonzero(check_mask(targets.mask_e, r, "targets.mask_e"))
+    return TrainingCubes(
+        flat_o=flat_o,
+        gt_occ=targets.occupancy.reshape(-1)[flat_o],
+        flat_e=flat_e,
+        lower_e=lower_neighbours(flat_e, r),
+        gt_ori=targets.orientation.reshape(-1, 3)[flat_e],
+        gt_pnt=targets.points.reshape(-1, 3)[flat_e],
+    )
