@@ -1,6 +1,6 @@
 """Record, or compare against a record, what the network side computes (issue #14's "same outputs").
 
-    python benchmarks/network_identity.py record OUT.npz [--backends numpy,torch,jax]
+    python benchmarks/network_identity.py record OUT.npz [--backends numpy,torch,jax] [--dev DIR] [--train DIR]
     python benchmarks/network_identity.py compare OUT.npz NEW.npz
 
 ``record`` stores, with the packaged weights (``nervecore/weights/default-r32.npz``), the
@@ -19,16 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
-DEV = Path("/work/shared/data/abc-dev")
-TRAIN = Path("/work/data/val330")
+DEV = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "abc-dev"
+TRAIN = Path(__file__).resolve().parents[1] / ".." / "data" / "val330"
 
 
-def record(out: Path, backends) -> None:
+def record(out: Path, backends, dev: Path = DEV, train: Path = TRAIN) -> None:
     from nervecore import load_model, create_model
     from nervecore.data import Dataset
 
     data = {}
-    clouds = sorted(DEV.glob("*.npz"))
+    clouds = sorted(Path(dev).glob("*.npz"))
+    if not clouds:
+        raise SystemExit(f"no dev clouds (*.npz) in {dev}")
     for backend in backends:
         model = load_model(backend)
         for f in clouds:
@@ -38,7 +40,7 @@ def record(out: Path, backends) -> None:
         print(f"{backend}: {len(clouds)} dev clouds", flush=True)
         if backend == "numpy":
             continue
-        ds = Dataset(TRAIN, resolution=16)
+        ds = Dataset(train, resolution=16)
         samples = [ds[i] for i in range(3)]
         for bs in (1, 2):
             m = create_model(backend, resolution=16, seed=0, width=8)
@@ -77,12 +79,14 @@ def main(argv=None) -> int:
     r = sub.add_parser("record")
     r.add_argument("out", type=Path)
     r.add_argument("--backends", default="numpy,torch,jax")
+    r.add_argument("--dev", type=Path, default=DEV, help="folder of dev clouds (*.npz with points)")
+    r.add_argument("--train", type=Path, default=TRAIN, help="a dataset folder (the first 3 samples train)")
     c = sub.add_parser("compare")
     c.add_argument("a", type=Path)
     c.add_argument("b", type=Path)
     args = p.parse_args(argv)
     if args.cmd == "record":
-        record(args.out, args.backends.split(","))
+        record(args.out, args.backends.split(","), args.dev, args.train)
         return 0
     return compare(args.a, args.b)
 
