@@ -50,8 +50,8 @@ def _sub_package(module: str) -> str:
     return ".".join(parts[:2]) if parts[0] == "nervecore" and len(parts) > 1 else module
 
 
-def test_no_import_circles_among_the_stages():
-    mods = _modules()
+def _import_graph(mods: dict) -> dict:
+    """Module -> the modules of ``mods`` it imports at top level (the first match of each import)."""
     graph = {}
     for name, path in mods.items():
         deps = set()
@@ -61,6 +61,12 @@ def test_no_import_circles_among_the_stages():
                     deps.add(cand)
                     break
         graph[name] = deps
+    return graph
+
+
+def test_no_import_circles_among_the_stages():
+    mods = _modules()
+    graph = _import_graph(mods)
     # a package's __init__ re-exports its modules; a module importing its own package's
     # __init__ would close a circle through it, which the search below finds too
     state = {}
@@ -136,15 +142,7 @@ def _package_modules():
 
 def test_no_import_circle_runs_through_network():
     mods = _package_modules()
-    graph = {}
-    for name, path in mods.items():
-        deps = set()
-        for base, names in _imports(name, path, top_level_only=True):
-            for cand in [f"{base}.{n}" for n in names] + [base]:
-                if cand in mods and cand != name:
-                    deps.add(cand)
-                    break
-        graph[name] = deps
+    graph = _import_graph(mods)
 
     def reaches(start, goal):
         seen, todo = set(), [start]
