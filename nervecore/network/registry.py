@@ -124,8 +124,9 @@ def load_model(backend: str, weights: Optional[str | os.PathLike] = None) -> Mod
         path = default_weights_path(32)
         if not path.is_file():
             raise FileNotFoundError(
-                f"no packaged default weights yet (looked for {path}); train a model with "
-                "`nervecore train --data DIR --out RUN` and pass weights='RUN/model.npz'"
+                f"the packaged default weights are missing (looked for {path}; a broken install?): "
+                "reinstall nervecore, or train a model with `nervecore train --data DIR --out RUN` "
+                "and pass weights='RUN/model.npz'"
             )
     else:
         path = Path(weights)
