@@ -37,3 +37,33 @@ def test_backends_agree_on_the_default(part):
     b = nervecore.load_model("jax").predict(part.points)
     assert np.array_equal(a.occupancy, b.occupancy)
     assert np.abs(a.occupancy_prob - b.occupancy_prob).max() < 1e-4
+
+
+@pytest.mark.skipif(not default_weights_path(64).is_file(), reason="no packaged 64^3 weights")
+def test_the_64_cube_model_finds_the_plate_more_closely(part):
+    """The second packaged file (`--resolution 64`): a 64^3 grid, the plate's edges, and a
+    Hausdorff distance within two of its (half-size) cubes."""
+    model = nervecore.load_model("numpy", weights=default_weights_path(64))
+    result = nervecore.extract(part.points, model=model)
+    assert result.grid.resolution == 64
+    l_input = result.grid.cube_size / result.grid.transform.scale
+    _, hd = curve_distances(curve_points(result.curves), resample_curves(part.curves, 0.01))
+    assert hd < 2 * l_input
+    kinds = sorted(c.kind for c in result.curves)
+    assert kinds.count("circle") == 2 and kinds.count("line") >= 12
+
+
+def test_extract_resolution_picks_the_packaged_file(tmp_path, capsys):
+    from nervecore.cli import main
+
+    pts = plate_with_hole(n_points=4096, seed=3).points
+    src = tmp_path / "plate.npy"
+    np.save(src, pts)
+    assert main(["extract", str(src), "-o", str(tmp_path / "a.json"), "--resolution", "64", "-q"]) == 0
+    assert main(["extract", str(src), "-o", str(tmp_path / "c.json"), "--weights", str(default_weights_path(64)), "-q"]) == 0
+    assert main(["extract", str(src), "-o", str(tmp_path / "d.json"), "-q"]) == 0
+    a, c, d = ((tmp_path / n).read_text() for n in ("a.json", "c.json", "d.json"))
+    assert a == c and a != d  # the 64^3 file, not the default one
+    assert main(["extract", str(src), "-o", str(tmp_path / "b.json"), "--resolution", "48", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "no packaged model at that resolution" in err and "32, 64" in err

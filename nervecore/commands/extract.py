@@ -78,7 +78,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="network backend: numpy (the forward pass in plain NumPy: no framework to import, the "
                         "fastest start; torch's outputs to 1e-5), torch or jax (default: numpy)")
     p.add_argument("--weights", type=Path, help="weight file (default: the packaged model)")
-    p.add_argument("--resolution", type=int, help="grid resolution the weights must have (a check)")
+    p.add_argument("--resolution", type=int, help="grid resolution: without --weights, the packaged model "
+                   "of that resolution (32, the default, or 64: finer, about 8x the predict time); with "
+                   "--weights, a check that they have it")
     p.add_argument("--format", choices=FORMATS, help="output format (default: from --output's extension, else json)")
     p.add_argument("--units", choices=("mm", "m", "inch", "none"), default=None,
                    help="STEP / IGES: the unit the input's numbers are in, written into the file (numbers are "
@@ -406,6 +408,18 @@ def run_remote(job: Job, opt: Options) -> Tuple[str, str, List[str]]:
 
 
 # ---------------------------------------------------------------------- the command
+def _packaged_weights(resolution: int) -> Path:
+    """The packaged weights file of ``resolution`` (``nervecore/weights/default-r{R}.npz``)."""
+    from nervecore.network import default_weights_path
+
+    path = default_weights_path(resolution)
+    if not path.is_file():
+        have = sorted(int(f.stem.split("-r")[1]) for f in path.parent.glob("default-r*.npz") if f.stem.split("-r")[1].isdigit())
+        raise UsageError(f"--resolution {resolution}: no packaged model at that resolution (packaged: "
+                         f"{', '.join(map(str, have))}); pass --weights")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
@@ -414,6 +428,8 @@ def run(args: argparse.Namespace) -> int:
     from nervecore.cli import EXIT_BUG, detail, say, warn
 
     t_import = time.perf_counter()
+    if args.weights is None and args.resolution is not None:
+        args.weights = _packaged_weights(args.resolution)
 
     jobs, missing, batch = plan(args)
     opt = options_of(args, output_path(jobs[0].input, args.output, args.format)[1])
