@@ -164,7 +164,7 @@ def test_load_model_without_weights_is_a_clear_error(tmp_path, monkeypatch):
     import nervecore.network.registry as model_module
 
     monkeypatch.setattr(model_module, "WEIGHTS_DIR", tmp_path)  # a checkout without the weights
-    with pytest.raises(FileNotFoundError, match="no packaged default weights.*default-r32.npz"):
+    with pytest.raises(FileNotFoundError, match="packaged default weights are missing.*default-r32.npz"):
         load_model("torch")
 
 
