@@ -13,8 +13,8 @@ class Shape:
     curves: list
 
 
-def box_shape(n: int = 2000, seed: int = 0, size=(2.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0)) -> Shape:
-    """Points on the surface of an axis-aligned box and its 12 edges as polylines."""
+def box_shape(n: int = 2000, seed: int = 0, size=(2.0, 1.0, 1.0), offset=(0.0, 0.0, 0.0), samples: int = 16) -> Shape:
+    """Points on the surface of an axis-aligned box and its 12 edges as polylines of ``samples`` points."""
     rng = np.random.default_rng(seed)
     lo = np.asarray(offset, dtype=float)
     hi = lo + np.asarray(size, dtype=float)
@@ -24,7 +24,7 @@ def box_shape(n: int = 2000, seed: int = 0, size=(2.0, 1.0, 1.0), offset=(0.0, 0
     p[np.arange(n), axis] = np.where(side, hi[axis], lo[axis])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     edges = [
-        np.linspace(corners[i], corners[j], 16)
+        np.linspace(corners[i], corners[j], samples)
         for i in range(8)
         for j in range(i + 1, 8)
         if np.count_nonzero(corners[i] != corners[j]) == 1

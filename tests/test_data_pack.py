@@ -14,18 +14,14 @@ from nervecore.data.shape import normalize_together
 from nervecore.data.shard import Shard, _draw, is_shard, pack, select, write_shard
 from nervecore.network import ModelConfig, default_weights_path, load_model, prepare_inputs, prepare_targets
 
+from .shapes import box_shape
+
 
 def _box(n, seed, size):
     """Surface samples of a box and its 12 edges (64 points each), normalised into [-0.95, 0.95]
     as a build writes them (meta with a family, like synthetic parts)."""
-    rng = np.random.default_rng(seed)
-    hi = np.asarray(size, dtype=float)
-    p = rng.uniform(0, hi, (n, 3))
-    axis = rng.integers(0, 3, n)
-    p[np.arange(n), axis] = np.where(rng.integers(0, 2, n), hi[axis], 0.0)
-    corners = np.array([[x, y, z] for x in (0, hi[0]) for y in (0, hi[1]) for z in (0, hi[2])])
-    edges = [np.linspace(corners[i], corners[j], 64) for i in range(8) for j in range(i + 1, 8)
-             if np.count_nonzero(corners[i] != corners[j]) == 1]
+    box = box_shape(n, seed, size, samples=64)
+    p, edges = box.points, box.curves
     t = normalize_together(p, edges, extent=0.95)
     return Shape(points=t.to_grid(p), curves=[t.to_grid(e).astype(np.float32) for e in edges],
                  kinds=["line"] * len(edges), transform=t, name=f"box{seed}",

@@ -11,18 +11,13 @@ pytest.importorskip("torch")
 
 from nervecore.cli import main  # noqa: E402
 from nervecore.network import load_model, read_weights  # noqa: E402
+from .shapes import box_shape  # noqa: E402
 
 
 def _box(n, seed, size):
-    rng = np.random.default_rng(seed)
-    hi = np.asarray(size, dtype=float)
-    p = rng.uniform(0, hi, (n, 3))
-    axis = rng.integers(0, 3, n)
-    p[np.arange(n), axis] = np.where(rng.integers(0, 2, n), hi[axis], 0.0)
-    corners = np.array([[x, y, z] for x in (0, hi[0]) for y in (0, hi[1]) for z in (0, hi[2])])
-    edges = [np.linspace(corners[i], corners[j], 64) for i in range(8) for j in range(i + 1, 8)
-             if np.count_nonzero(corners[i] != corners[j]) == 1]
-    return p.astype(np.float32), np.stack(edges).astype(np.float32)
+    """(n, 3) float32 box surface points and its 12 edges, (12, 64, 3) float32."""
+    box = box_shape(n, seed, size, samples=64)
+    return box.points.astype(np.float32), np.stack(box.curves).astype(np.float32)
 
 
 @pytest.fixture
