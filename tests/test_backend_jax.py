@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 jax = pytest.importorskip("jax")
@@ -287,6 +287,62 @@ def test_layout_meaning_matches_a_numpy_reference():
     assert np.allclose(network.mlp(x, params, "d", 1, 0.1, True), np.where(y > 0, y, 0.1 * y), atol=1e-5)
     # torch's LeakyReLU gradient at exactly 0 (the slope), which the first step of training sees.
     assert float(jax.grad(lambda v: network.leaky_relu(v, 0.1))(0.0)) == pytest.approx(0.1)
+
+
+@settings(max_examples=8)  # each example compiles its own shapes
+@given(st.integers(1, 5), st.integers(1, 5), st.integers(1, 6), st.integers(1, 4), st.integers(1, 3),
+       st.integers(0, 2**16))
+def test_conv_gradients_match_xla_autodiff(n0, n1, n2, c_in, c_out, seed):
+    """conv3x3x3's own gradients (flipped-kernel input gradient, scanned filter gradient) equal
+    XLA's autodiff of the plain three-2D-convolution form, on any grid shape."""
+    rng = np.random.default_rng(seed)
+    g = rng.normal(size=(n0, n1, n2, c_in)).astype(np.float32)
+    w = rng.normal(size=(3, 3, 3, c_in, c_out)).astype(np.float32)
+    dy = rng.normal(size=(n0, n1, n2, c_out)).astype(np.float32)
+    fast = jax.grad(lambda g, w: (network.conv3x3x3(g, w) * dy).sum(), argnums=(0, 1))(g, w)
+    plain = jax.grad(lambda g, w: (network._conv2d_sum(g, w) * dy).sum(), argnums=(0, 1))(g, w)
+    for got, ref in zip(fast, plain):
+        assert np.allclose(got, ref, atol=1e-4 * (1 + np.abs(ref).max()))
+
+
+@settings(max_examples=8)  # each example compiles its own shapes
+@given(st.integers(1, 40), st.integers(1, 5), st.integers(1, 3), st.booleans(), st.integers(0, 2**16))
+def test_point_mlp_max_matches_the_plain_mlp_and_max(n, k, layers, ties, seed):
+    """The blocked per-neighbour MLP + max (map forward, recomputing scan backward) gives the
+    plain ``mlp(...).max(axis=1)`` and its autodiff gradients, ties in the max included (the
+    gradient split equally among them, as jnp.max's)."""
+    rng = np.random.default_rng(seed)
+    features = rng.normal(size=(n, k, 4)).astype(np.float32)
+    if ties:  # repeated neighbours: exact ties in the max
+        features[:, -1] = features[:, 0]
+    sizes = [4] + [6] * layers
+    params = {}
+    for i in range(layers):
+        params[f"e.point{i}.weight"] = rng.normal(size=(sizes[i], sizes[i + 1])).astype(np.float32)
+        params[f"e.point{i}.bias"] = rng.normal(size=sizes[i + 1]).astype(np.float32)
+    grad_out = rng.normal(size=(n, 6)).astype(np.float32)
+
+    def fast(p):
+        stack = tuple((p[f"e.point{i}.weight"], p[f"e.point{i}.bias"]) for i in range(layers))
+        return network.point_mlp_max(stack, features, 0.1)
+
+    def plain(p):
+        return network.mlp(features, p, "e.point", layers, 0.1, True).max(axis=1)
+
+    assert np.allclose(fast(params), plain(params), atol=1e-5)
+    g_fast = jax.grad(lambda p: (fast(p) * grad_out).sum())(params)
+    g_plain = jax.grad(lambda p: (plain(p) * grad_out).sum())(params)
+    for name in params:
+        assert np.allclose(g_fast[name], g_plain[name], atol=1e-4 * (1 + np.abs(g_plain[name]).max())), name
+
+
+def test_point_block_divides_every_bucket():
+    from nervecore_jax.model import point_bucket
+
+    for n in [1, 3, 256, 320, 448, 20480, 28672, 65536]:
+        b = network.point_block(point_bucket(n))
+        assert point_bucket(n) % b == 0 and b & (b - 1) == 0 and b <= 512
+    assert network.point_block(20480) == 512 and network.point_block(320) == 64
 
 
 # ---------------------------------------------------------------------- CLI

@@ -10,6 +10,7 @@ pooling, padded cubes carry index ``r^3`` (a zero feature row) and a loss weight
 
 from __future__ import annotations
 
+import functools
 from typing import Dict, Tuple
 
 import jax
@@ -19,6 +20,8 @@ from nervecore.network import ModelConfig
 
 __all__ = [
     "conv3x3x3",
+    "conv_weight_grad",
+    "point_mlp_max",
     "leaky_relu",
     "mlp",
     "encode",
@@ -38,19 +41,61 @@ _CONV2D_DIMS = ("NHWC", "HWIO", "NHWC")
 _PRECISION = jax.lax.Precision.HIGHEST
 
 
-def conv3x3x3(g: jax.Array, w: jax.Array) -> jax.Array:
-    """3x3x3 cross-correlation, stride 1, zero padding 1, of a (r, r, r, C) grid with a
-    (3, 3, 3, C_in, C_out) kernel, as the sum over the i offset of three 2D convolutions
+def _conv2d_sum(g: jax.Array, w: jax.Array) -> jax.Array:
+    """The forward 3x3x3 cross-correlation as the sum over the i offset of three 2D convolutions
     (batch = i slices): XLA:CPU runs 2D convolutions ~5x faster than one 3D convolution."""
-    r = g.shape[0]
+    n0 = g.shape[0]
     padded = jnp.pad(g, ((1, 1), (0, 0), (0, 0), (0, 0)))
     out = None
     for a in range(3):
         y = jax.lax.conv_general_dilated(
-            padded[a : a + r], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS, precision=_PRECISION
+            padded[a : a + n0], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS, precision=_PRECISION
         )
         out = y if out is None else out + y
     return out
+
+
+def conv_weight_grad(g: jax.Array, dy: jax.Array) -> jax.Array:
+    """Gradient (3, 3, 3, C_in, C_out) of ``sum(conv3x3x3(g, w) * dy)`` with respect to ``w``,
+    for (n0, n1, n2, C_in) ``g`` and (n0, n1, n2, C_out) ``dy``. The three k-shifted copies of
+    the padded grid side by side, q (n0 + 2, n1 + 2, n2, 3 C_in), make every (a, b) offset of
+    one i slice a contiguous (n1 * n2, 3 C_in) block, so a scan over i does nine matmuls per
+    slice with no copies, in the cache: about 2x faster than XLA's own filter gradient here."""
+    n0, n1, n2 = g.shape[:3]
+    c_out = dy.shape[-1]
+    padded = jnp.pad(g, ((1, 1), (1, 1), (1, 1), (0, 0)))
+    q = jnp.concatenate([padded[:, :, c : c + n2] for c in range(3)], axis=-1)
+
+    def step(acc, i):
+        y = jax.lax.dynamic_index_in_dim(dy, i, axis=0, keepdims=False).reshape(n1 * n2, c_out)
+        blocks = []
+        for a in range(3):
+            plane = jax.lax.dynamic_index_in_dim(q, i + a, axis=0, keepdims=False)  # (n1 + 2, n2, 3 C_in)
+            blocks += [jnp.matmul(plane[b : b + n1].reshape(n1 * n2, -1).T, y, precision=_PRECISION) for b in range(3)]
+        return acc + jnp.stack(blocks), None
+
+    acc = jnp.zeros((9, q.shape[-1], c_out), dy.dtype)
+    return jax.lax.scan(step, acc, jnp.arange(n0))[0].reshape(3, 3, 3, g.shape[-1], c_out)
+
+
+@jax.custom_vjp
+def conv3x3x3(g: jax.Array, w: jax.Array) -> jax.Array:
+    """3x3x3 cross-correlation, stride 1, zero padding 1, of a (r, r, r, C) grid with a
+    (3, 3, 3, C_in, C_out) kernel. Its gradients: the input's is the same convolution of the
+    output gradient with the flipped, transposed kernel; the kernel's :func:`conv_weight_grad`."""
+    return _conv2d_sum(g, w)
+
+
+def _conv_fwd(g, w):
+    return _conv2d_sum(g, w), (g, w)
+
+
+def _conv_bwd(saved, dy):
+    g, w = saved
+    return _conv2d_sum(dy, jnp.flip(w, (0, 1, 2)).swapaxes(3, 4)), conv_weight_grad(g, dy)
+
+
+conv3x3x3.defvjp(_conv_fwd, _conv_bwd)
 
 
 def leaky_relu(x: jax.Array, slope: float) -> jax.Array:
@@ -69,11 +114,80 @@ def mlp(x: jax.Array, params: Params, prefix: str, layers: int, slope: float, la
     return x
 
 
+def point_block(n: int, largest: int = 512) -> int:
+    """Points per block of :func:`point_mlp_max`: the largest power of two <= ``largest`` that
+    divides ``n`` (point buckets are m * 2^e, so blocks stay large)."""
+    return min(n & -n, largest) if n else 1
+
+
+def _point_mlp_block(layers, x, slope):
+    """Per-neighbour MLP of one block (b, k, F) -> activations of every layer, rows (b*k, .)."""
+    acts = [x.reshape(-1, x.shape[-1])]
+    for w, b in layers:
+        acts.append(leaky_relu(jnp.matmul(acts[-1], w, precision=_PRECISION) + b, slope))
+    return acts
+
+
+def _point_max_blocks(layers, features, slope):
+    n, k = features.shape[:2]
+    size = point_block(n)
+
+    def block(x):
+        return _point_mlp_block(layers, x, slope)[-1].reshape(size, k, -1).max(axis=1)
+
+    out = jax.lax.map(block, features.reshape(n // size, size, k, -1))
+    return out.reshape(n, -1)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def point_mlp_max(layers, features: jax.Array, slope: float) -> jax.Array:
+    """max over the k neighbours of the per-neighbour MLP (LeakyReLU after every layer):
+    ((w, b), ...) layers, (N, k, F) features -> (N, C). Runs block by block (a map in the
+    forward pass; in the backward pass a scan that recomputes each block's activations and
+    back-propagates them while they are in the cache, as the torch backend's fused encoder);
+    the max's gradient is split equally among ties, as ``jnp.max``'s. ``features`` gets no
+    gradient (zeros): they are inputs."""
+    return _point_max_blocks(layers, features, slope)
+
+
+def _point_fwd(layers, features, slope):
+    return _point_max_blocks(layers, features, slope), (layers, features)
+
+
+def _point_bwd(slope, saved, grad):
+    layers, features = saved
+    n, k = features.shape[:2]
+    size = point_block(n)
+
+    def step(acc, xs):
+        x, g = xs
+        acts = _point_mlp_block(layers, x, slope)
+        y = acts[-1].reshape(size, k, -1)
+        hit = (y == y.max(axis=1, keepdims=True)).astype(y.dtype)
+        d = (hit * (g / hit.sum(axis=1))[:, None, :]).reshape(size * k, -1)
+        grads = []
+        for i in reversed(range(len(layers))):
+            d = jnp.where(acts[i + 1] > 0, d, d * slope)
+            grads.append((jnp.matmul(acts[i].T, d, precision=_PRECISION), d.sum(axis=0)))
+            if i:
+                d = jnp.matmul(d, layers[i][0].T, precision=_PRECISION)
+        grads = tuple(reversed(grads))
+        return jax.tree_util.tree_map(jnp.add, acc, grads), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, layers)
+    xs = (features.reshape(n // size, size, k, -1), grad.reshape(n // size, size, -1))
+    return jax.lax.scan(step, zero, xs)[0], jnp.zeros_like(features)
+
+
+point_mlp_max.defvjp(_point_fwd, _point_bwd)
+
+
 def _encoder(params: Params, e: int, features, cube, inverse_count, config: ModelConfig) -> jax.Array:
     """(Nb, k, F) neighbour inputs -> (r^3 + 1, C) cube features; the last row is zero (the
     feature of 'outside the grid' and of padded cubes)."""
     r, c, slope = config.resolution, config.width, config.negative_slope
-    x = mlp(features, params, f"encoder{e}.point", config.point_layers, slope, True).max(axis=1)  # (Nb, C)
+    layers = tuple((params[f"encoder{e}.point{i}.weight"], params[f"encoder{e}.point{i}.bias"]) for i in range(config.point_layers))
+    x = point_mlp_max(layers, features, slope)  # (Nb, C)
     # Mean pooling = scatter-add then 1/count (empty cubes 0); padded points land in row r^3.
     pooled = jnp.zeros((r**3 + 1, c), x.dtype).at[cube].add(x)[: r**3] * inverse_count[:, None]
     g = pooled.reshape(r, r, r, c)
