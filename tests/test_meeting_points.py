@@ -63,7 +63,13 @@ def test_extracted_lines_meet_at_the_moved_junction(star):
     cs = extract_curves(g, R)
     assert len(cs) == len(g.paths()) and all(c.kind == "line" for c in cs)
     v = _moved(g)
-    for c in cs:  # every line starts at the shared, moved junction and ends at its path's end
+    # Every line has one end at the same shared point: the moved junction, then moved again by
+    # the line-corner step onto where the whole (exact) lines cross, i.e. the true meeting point.
+    near = [c.start if np.linalg.norm(c.start - v[0]) < np.linalg.norm(c.end - v[0]) else c.end for c in cs]
+    assert all(np.array_equal(p, near[0]) for p in near)
+    assert np.linalg.norm(near[0] - meet) < 1e-6 * L
+    plain = extract_curves(g, R, snap_corners=False)  # without that step: the moved junction
+    for c in plain:
         assert np.array_equal(c.start, v[0]) or np.array_equal(c.end, v[0])
         assert np.linalg.norm(c.start - meet) < 0.5 * L or np.linalg.norm(c.end - meet) < 0.5 * L
 

@@ -23,6 +23,7 @@ from ..grid import PWL
 from .arcs import arc_fit
 from .fit import Fit, Piece
 from .kernels import cross_floats, dot3, floats3
+from .line_corners import snap_line_corners
 from .meeting_points import junction_points_flat
 from .options import FitOptions
 from .primitives import prim
@@ -207,7 +208,8 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     """Parametric curves of a (refined) PWL graph, in the graph's frame.
 
     ``options`` override :data:`nervecore.fitting.FIT_DEFAULTS` (tolerances in units of the
-    cube edge ``l = 2 / resolution``), plus ``merge_junctions`` (default True). Isolated
+    cube edge ``l = 2 / resolution``), plus ``merge_junctions`` (default True) and
+    ``snap_corners`` (default True: :mod:`nervecore.fitting.line_corners`). Isolated
     vertices give no curve. Never raises on a valid :class:`PWL`.
     """
     if not isinstance(pwl, PWL):
@@ -215,6 +217,7 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 1:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     merge = bool(options.pop("merge_junctions", True))
+    snap = bool(options.pop("snap_corners", True))
     o = FitOptions.build(int(resolution), options)
     deg = pwl.degrees()
     pieces: List[Piece] = []
@@ -243,4 +246,6 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
             ends.append([va, vb])
     if merge and o.split:
         pieces = _merge_at_junctions(pieces, ends, o)
+    if snap and o.split:
+        pieces = snap_line_corners(pieces, o)
     return [piece_curve(p) for p in pieces]

@@ -16,7 +16,13 @@ __all__ = ["DEFAULTS", "RefineOptions"]
 DEFAULTS: Dict[str, float] = {
     "delta_r": 4.0,  # reconnection radius (paper: 4l, supplement Tab. 5)
     "consistency": float(np.sqrt(2.0)),  # t1.t2 + t2.t3 threshold (paper, fixed)
-    "n_p": 5,  # protruding paths with fewer vertices are removed (paper: 5)
+    # Protruding paths with fewer vertices are removed (paper: 5). 3, chosen on the held-out
+    # synthetic split with the packaged model of 2026-12-15 (epoch 5; 330 parts): parametric CD
+    # 0.0099 -> 0.0096 at 32768 points, 0.0131 -> 0.0126 at 4096, 0.0149 -> 0.0144 with noise
+    # l/4, HD a little lower, instance F1 0.601 -> 0.596 (more short pieces kept, some
+    # spurious). Of what n_p 5 removed on the dev set, most lay on a GT curve (short true
+    # edges next to junctions): 00026779 lost 79 samples on GT for 4 spurious ones.
+    "n_p": 3,
     # Multi-path distance (paper: 2l). 1l, chosen on the held-out synthetic split with the
     # retrained network (parametric CD 0.0130 -> 0.0119, median 0.0039 -> 0.0028 over 330
     # parts): 2l merged the two sides of thin parallel features (slots, thin walls, two arcs
