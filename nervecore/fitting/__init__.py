@@ -4,7 +4,8 @@
 
 - :func:`extract_curves` (``extraction``): paths, junction meeting points (``meeting_points``),
   segmentation of each path (``segmentation``, on the memoised chain tests of ``chain``),
-  merging of pieces through junctions; options as :class:`FitOptions` (``options``);
+  merging of pieces through junctions, line corners from whole lines (``line_corners``);
+  options as :class:`FitOptions` (``options``);
 - one fit per concept, each a named :class:`Fit` (``fit``): the line (``lines``), the arc
   (``arcs``), the circle (``circles``), B-splines (``bspline``), and as curves the public
   :func:`fit_line`, :func:`fit_arc`, :func:`fit_circle` (``primitives``), :func:`fit_bspline`;

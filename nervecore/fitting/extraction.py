@@ -8,7 +8,9 @@ its paths meet (:mod:`nervecore.fitting.meeting_points`: a junction cube's point
 its curves, off each of them). Then, at each junction, two pieces that
 continue each other smoothly and together still fit one line or arc (a line running through
 a T-junction, a circle through the vertices where other edges meet it) are merged, so each
-output curve is one primitive. Curves ending at the same vertex share it exactly.
+output curve is one primitive. Last, the shared ends of line pieces move to where their whole
+least-squares lines meet (:mod:`nervecore.fitting.line_corners`). Curves ending at the same
+vertex share it exactly.
 """
 
 from __future__ import annotations
