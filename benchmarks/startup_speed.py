@@ -18,7 +18,8 @@ time, all threads) next to the wall ones. Sections:
 - ``ratios``: torch / JAX time of one training step and one forward pass on the same inputs.
 - ``threads``: torch step and forward with 1 and 2 intra-op threads (``--spin N`` starts N
   busy processes for the duration: "busy" on an otherwise idle machine).
-- ``big``: ``predict`` (packaged weights) at 4k / 32k / 262k / 1M points: wall, CPU and peak RSS,
+- ``big``: ``predict`` (packaged weights, with their input policy) at 4k / 32k / 262k / 1M points: wall,
+  CPU and peak RSS,
   each size and backend (``--backends``) in a fresh process (``--baseline``: the other tree's torch).
 """
 
@@ -319,7 +320,8 @@ def section_big(args) -> None:
             for name, tree, backend in runs:
                 _, stdout = _run([sys.executable, "-c", _BIG, str(files[n]), backend], tree)
                 rows.setdefault((name, backend, n), []).append(json.loads(stdout.strip().splitlines()[-1]))
-    print(f"\n## predict on big clouds (packaged weights: every point is seen; synthetic part), one fresh process "
+    print(f"\n## predict on big clouds (packaged weights with their input policy, thinning every cloud to about one "
+          f"point per l/4 voxel before the kNN; synthetic part), one fresh process "
           f"each, median of {args.big_repeats}; {_load()}")
     print("| tree | backend | points | wall s | CPU s | peak RSS MB | RSS before predict MB |")
     print("|---|---|---|---|---|---|---|")
