@@ -24,8 +24,9 @@ which launches it) trains torch data-parallel on N ranks (gloo on the CPU, NCCL 
 cuda``; each rank reads its own shard of every global batch of N * B shapes; rank 0 alone writes
 the run's files and validates); ``--backend jax --devices N`` shards each batch over N JAX
 devices. Learning-rate rule for a global batch G = N * B: scale ``--lr`` linearly (lr * G) with
-``--warmup`` steps (e.g. 100) of linear ramp, or by sqrt(G) without warm-up; the default rate
-is the batch-1 one and is not changed for you. ``--workers W`` prepares inputs (kNN, pooling
+``--warmup`` steps (50-100) of linear ramp (1024 steps of batch 8 matched or beat batch 1 on the held-out
+split; the sqrt(G) rule without warm-up lagged); the default rate is the batch-1 one and is not
+changed for you. ``--workers W`` prepares inputs (kNN, pooling
 indices, GT encoding) in W processes ahead of the network step; results do not depend on W.
 """
 
@@ -112,7 +113,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", dest="batch_size", type=int, default=None, metavar="B",
                    help="shapes per step and rank (default 1, or the resumed run's); the loss is the mean of the "
                         "per-shape losses. LR rule for a global batch G = ranks x B: --lr 5e-4*G with --warmup "
-                        "~100 steps (linear), or 5e-4*sqrt(G) without warm-up")
+                        "50-100 steps (README, Scaling out)")
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="data-parallel over N devices: torch launches N torchrun ranks on this machine (gloo on "
                         "the CPU, NCCL with --device cuda; several machines: run torchrun yourself with its "
