@@ -20,8 +20,7 @@ L = O.l
 
 
 def line_piece(pts: np.ndarray) -> Piece:
-    f = line_fit(pts)
-    return Piece(Fit("line", f.params, f.residuals), pts)
+    return Piece(line_fit(pts), pts)
 
 
 def side(a, b, n, rng, noise):
@@ -75,10 +74,9 @@ def test_a_corner_off_its_lines_moves_to_their_crossing(angle, du, dv, seed):
     a = np.radians(angle)
     u, v = np.array([1.0, 0.0, 0.0]), np.array([np.cos(a), np.sin(a), 0.0])
     off = corner + (du * u + dv * np.array([0.0, 1.0, 0.0])) * L
-    p1 = side(corner + 16 * L * u, off, 17, rng, 0.03 * L)
-    p2 = side(off, corner + 16 * L * v, 17, rng, 0.03 * L)
-    p1[1:-1] = corner + np.linspace(16 * L, 0, 17)[1:-1, None] * u + rng.normal(0, 0.03 * L, (15, 3))
-    p2[1:-1] = corner + np.linspace(0, 16 * L, 17)[1:-1, None] * v + rng.normal(0, 0.03 * L, (15, 3))
+    p1 = side(corner + 16 * L * u, corner, 17, rng, 0.03 * L)  # the sides run to the true corner,
+    p2 = side(corner, corner + 16 * L * v, 17, rng, 0.03 * L)
+    p1[-1] = p2[0] = off  # and their shared vertex sits off it
     out = snap_line_corners([line_piece(p1), line_piece(p2)], O)
     end1, start2 = out[0].fit.params["end"], out[1].fit.params["start"]
     assert np.array_equal(end1, start2)  # still one shared point
@@ -90,7 +88,7 @@ def test_a_corner_off_its_lines_moves_to_their_crossing(angle, du, dv, seed):
 
 def test_ends_shared_with_an_arc_and_short_lines_stay():
     rng = np.random.default_rng(0)
-    a, b = np.zeros(3), np.array([16 * L, 0.0, 0.0])
+    b = np.array([16 * L, 0.0, 0.0])
     off = np.array([0.3 * L, 0.3 * L, 0.0])
     long_line = line_piece(side(b, off, 17, rng, 0.0))
     short = line_piece(np.array([off, off + [0.0, L, 0.0], off + [0.0, 2 * L, 0.0]]))
@@ -100,12 +98,10 @@ def test_ends_shared_with_an_arc_and_short_lines_stay():
     arc = Piece(arc_fit, np.array([off, off + [0.0, L, L], off + [0.0, 2 * L, 0.0]]))
     out = snap_line_corners([long_line, arc], O)
     assert np.array_equal(out[0].fit.params["end"], off)
-    del a
 
 
 def test_a_move_that_breaks_the_fit_or_goes_too_far_is_not_made():
     """A corner vertex 3 l from the sides' crossing stays where it is."""
-    rng = np.random.default_rng(1)
     corner = np.zeros(3)
     u, v = np.array([1.0, 0, 0]), np.array([0.0, 1.0, 0])
     off = corner + np.array([1.0, 1.0, 0.0]) * 3 * L / np.sqrt(2)
@@ -114,7 +110,6 @@ def test_a_move_that_breaks_the_fit_or_goes_too_far_is_not_made():
     out = snap_line_corners([line_piece(p1), line_piece(p2)], O)
     assert np.array_equal(out[0].fit.params["end"], off)
     assert MAX_SHIFT * L < 3 * L
-    del rng
 
 
 def square_pwl(offset: float) -> PWL:

@@ -19,7 +19,7 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from .fit import Fit, Piece
+from .fit import Piece
 from .lines import line_fit
 from .options import FitOptions
 
@@ -66,7 +66,6 @@ def nearest_point_to_lines(centres: np.ndarray, directions: np.ndarray, prior: n
         a += p
         b += p @ c
     return np.linalg.solve(a, b)
-
 
 
 def snap_line_corners(pieces: List[Piece], o: FitOptions) -> List[Piece]:
@@ -123,7 +122,7 @@ def snap_line_corners(pieces: List[Piece], o: FitOptions) -> List[Piece]:
             del moves[k]
     out = list(pieces)
     for i, (f, pts) in fits.items():
-        out[i] = Piece(Fit("line", f.params, f.residuals), pts)
+        out[i] = Piece(f, pts)
     return out
 
 
