@@ -166,14 +166,17 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
             score.C_e, score.D_p = tf.orientation_correct, tf.point_distance
     except ValueError:
         pass  # GT curves outside the prediction's grid: grid metrics undefined for this shape
-    if result.raw_pwl.num_vertices == 0:
+    if result.raw_pwl.num_edges == 0:  # isolated cubes alone are no PWL curve
         score.failed, score.error = True, "no output"
         if on_result is not None:
             on_result(score, points, curves, result)
         return score
-    # "PWL" is the grid's own PWL graph, as the paper and PI3DETR score NerVE's PWL curves;
-    # "param" is the end product, after refinement and fitting.
-    score.pwl_cd, score.pwl_hd = curve_distances(result.raw_pwl.sample(SPACING), gt_pts)
+    # "PWL" is the grid's own PWL graph, as the paper and PI3DETR score NerVE's PWL curves:
+    # its edges resampled (the protocol), not its isolated cubes - those are no curve, and as
+    # loose points they cover missed GT curves cheaply (on the held-out split they lowered
+    # the mean PWL CD from 0.0082 to 0.0074). "param" is the end product, after refinement
+    # and fitting.
+    score.pwl_cd, score.pwl_hd = curve_distances(result.raw_pwl.sample(SPACING, include_isolated=False), gt_pts)
     score.curves = len(result.curves)
     each = curve_samples(result.curves)
     if each:

@@ -91,6 +91,36 @@ def test_evaluate_on_gt_grids_scores_well(part):
     assert summary["pwl_hd"] < 0.05 and summary["param_hd"] < 0.05
 
 
+def test_pwl_scores_resample_edges_only(part):
+    """The protocol resamples each PWL edge: a stray isolated cube (no edge) is no curve and
+    must not move the PWL scores; a grid of isolated cubes alone is a failure."""
+    from nervecore.evaluation import evaluate_shape
+
+    clean = gt_predictor(32)
+    base = evaluate_shape("plate", part.points, part.curves, clean)
+
+    def with_stray(points, curves):
+        grid = clean(points, curves)
+        free = np.argwhere(~grid.occupancy & ~np.roll(grid.occupancy, 1, 0) & ~np.roll(grid.occupancy, -1, 0))
+        cube = tuple(free[len(free) // 2])
+        grid.occupancy[cube] = True
+        grid.points[cube] = (np.asarray(cube) + 0.5) * (2.0 / 32) - 1.0
+        return grid
+
+    stray = evaluate_shape("plate", part.points, part.curves, with_stray)
+    assert not stray.failed
+    assert stray.pwl_cd == pytest.approx(base.pwl_cd, rel=1e-12)
+    assert stray.pwl_hd == pytest.approx(base.pwl_hd, rel=1e-12)
+
+    def isolated_only(points, curves):
+        grid = clean(points, curves)
+        grid.orientation[:] = False
+        return grid
+
+    lone = evaluate_shape("plate", part.points, part.curves, isolated_only)
+    assert lone.failed and lone.error == "no output"
+
+
 def _write_dev_layout(path, part):
     """A shape file in the ABC dev set's layout (points, curves (C, 64, 3), curve_type)."""
     curves = np.stack([c[np.linspace(0, len(c) - 1, 64).round().astype(int)] for c in part.curves])
