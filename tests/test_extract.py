@@ -131,6 +131,41 @@ def test_freeform_chain_becomes_a_bspline_with_exact_ends():
     assert d.max() < 0.5 * L
 
 
+def _polyline(turns_deg, seg: int, seed: int, r: int = 32) -> np.ndarray:
+    """Straight runs of ``seg`` cubes turning by ``turns_deg`` in the plane, vertices every
+    cube edge and jittered by 0.1 l (the ends exact)."""
+    l = 2.0 / r
+    rng = np.random.default_rng(seed)
+    out, ang = [np.array([-0.9, -0.6, 0.0])], 0.0
+    for t in [0.0, *turns_deg]:
+        ang += np.radians(t)
+        for _ in range(seg):
+            out.append(out[-1] + l * np.array([np.cos(ang), np.sin(ang), 0.0]))
+    pts = np.array(out)
+    pts[1:-1, :2] += rng.normal(0.0, 0.1 * l, (len(pts) - 2, 2))
+    return pts
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_shallow_corners_below_the_corner_angle_split_into_lines(seed):
+    from nervecore.fitting import fit_path
+
+    # 35 degrees: under the 45-degree corner test, so without the split a B-spline
+    two = _polyline([35.0], 16, seed)
+    curves = fit_path(two, closed=False, resolution=32)
+    assert [c.kind for c in curves] == ["line", "line"]
+    assert np.allclose(curves[0].end, curves[1].start, rtol=0, atol=1e-12)  # the cut vertex, shared
+    assert np.allclose([curves[0].start, curves[1].end], two[[0, -1]], rtol=0, atol=1e-12)
+    assert abs(np.linalg.norm(curves[0].end - two[16])) < 2.0 / 32  # at the true corner
+    assert [c.kind for c in fit_path(two, closed=False, resolution=32, split_pieces=1)] == ["bspline"]
+    # three runs: three pieces are allowed by default, two are not enough
+    three = _polyline([35.0, -35.0], 16, seed)
+    assert [c.kind for c in fit_path(three, closed=False, resolution=32)] == ["line"] * 3
+    assert [c.kind for c in fit_path(three, closed=False, resolution=32, split_pieces=2)] == ["bspline"]
+    # a turn below split_turn stays one curve
+    assert [c.kind for c in fit_path(two, closed=False, resolution=32, split_turn=60.0)] == ["bspline"]
+
+
 def test_fitters_hold_ends_and_reject_degenerate_input():
     rng = np.random.default_rng(3)
     pts = np.cumsum(rng.normal(size=(30, 3)), axis=0)

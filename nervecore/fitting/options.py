@@ -33,6 +33,17 @@ FIT_DEFAULTS = {
     # degrees: 4 degrees over 28 cubes), else no primitive (see primitives.prim); real fillets and
     # arcs turn far more.
     "flat_turn": 20.0,
+    # An open chain that would be one B-spline is cut at its sharpest turn over the corner
+    # window (at least split_turn degrees) into at most split_pieces lines and arcs, if they fit
+    # (network grids round corners off over a few cubes, and polygons turn by 30-40 degrees:
+    # two lines became one B-spline). Chosen on the held-out synthetic split (330 parts,
+    # epoch-8 model): instance F1 0.615 -> 0.623 at 32768 points (recall 0.584 -> 0.595), 0.512
+    # -> 0.520 at 4096, 0.508 -> 0.513 with noise l/4; B-splines 592 -> ~430; parametric CD and
+    # HD unchanged. Free-form parts lose a little (F1 0.423 -> 0.413: true B-splines cut into
+    # arcs; with no cap on the pieces free-form and blended parts together lost 0.016);
+    # blended, plate, sheet and sketch parts gain most (+0.015-0.02). split_pieces 1: never.
+    "split_turn": 25.0,
+    "split_pieces": 3,
     "degree": 2,  # B-spline degree (the paper's "order 3")
     # False: one curve per path (line / circle / arc / B-spline), no primitive splitting -
     # the plain path search of the paper, kept as a baseline.
@@ -54,6 +65,8 @@ class FitOptions:
     min_piece: int
     smooth_angle: float
     flat_turn: float
+    split_turn: float
+    split_pieces: int
     degree: int
     split: bool
 
@@ -78,6 +91,8 @@ class FitOptions:
             min_piece=max(2, int(o["min_piece"])),
             smooth_angle=o["smooth_angle"],
             flat_turn=o["flat_turn"],
+            split_turn=float(o["split_turn"]),
+            split_pieces=max(1, int(o["split_pieces"])),
             degree=o["degree"],
             split=o["split"],
         )

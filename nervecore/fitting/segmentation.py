@@ -271,9 +271,8 @@ def _smooth(pieces: List[Piece], o: FitOptions, closed: bool) -> bool:
     return True
 
 
-def _chain_pieces(pts: np.ndarray, o: FitOptions, whole_tried: bool = False) -> List[Piece]:
-    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, or a
-    B-spline."""
+def _primitive_pieces(pts: np.ndarray, o: FitOptions, whole_tried: bool = False) -> Optional[List[Piece]]:
+    """A corner-free open chain as one primitive or a smooth line/arc sequence, or None."""
     fits = ChainFits(pts, o.fit_tol_len, o.fit_max_len, o.flat_turn)
     if whole_tried:  # prim found no primitive: neither single test passes on the whole chain
         fits.no_primitive(0, len(pts) - 1)
@@ -282,7 +281,50 @@ def _chain_pieces(pts: np.ndarray, o: FitOptions, whole_tried: bool = False) -> 
         pieces = _pieces_from_cuts(fits, cuts, o)
         if len(pieces) == 1 or _smooth(pieces, o, False):
             return pieces
-    return [Piece(spline_fit(pts, False, o.degree), pts)]
+    return None
+
+
+def _split_at_turns(pts: np.ndarray, o: FitOptions, most: int) -> Optional[List[Piece]]:
+    """At most ``most`` line/arc pieces of an open chain that is not one primitive or smooth
+    sequence, cut at its sharpest turn (over the corner window, at least ``split_turn``
+    degrees, ``min_piece`` vertices from either end), each side taken whole or cut again
+    while pieces are left; None when no such split fits.
+
+    The corner test's 45 degrees misses corners the network rounds off over a few cubes and
+    the 30-40 degree corners of polygons, and a fillet of ~3 l radius can read as a corner in
+    its middle: either way a chain of two or three lines and arcs became one B-spline."""
+    if most < 2 or len(pts) < 2 * o.min_piece:
+        return None
+    turn, idx, _, _ = turn_angles(pts, False, o.corner_window_len)
+    m = o.min_piece - 1
+    inside = (idx >= m) & (idx <= len(pts) - 1 - m)
+    if not inside.any():
+        return None
+    t = np.where(inside, turn, -1.0)
+    j = int(np.argmax(t))
+    if t[j] < o.split_turn:
+        return None
+    k = int(idx[j])
+    out: List[Piece] = []
+    for side in (pts[: k + 1], pts[k:]):
+        left = most - len(out) - (1 if not out else 0)  # the first side leaves one for the second
+        got = _primitive_pieces(side, o)
+        if got is None:
+            got = _split_at_turns(side, o, left)
+        if got is None or len(got) > left:
+            return None
+        out += got
+    return out
+
+
+def _chain_pieces(pts: np.ndarray, o: FitOptions, whole_tried: bool = False) -> List[Piece]:
+    """Pieces of a corner-free open chain: one primitive, a smooth line/arc sequence, up to
+    ``split_pieces`` of them cut at the chain's sharpest turns (:func:`_split_at_turns`), or a
+    B-spline."""
+    got = _primitive_pieces(pts, o, whole_tried)
+    if got is None:
+        got = _split_at_turns(pts, o, o.split_pieces)
+    return got if got is not None else [Piece(spline_fit(pts, False, o.degree), pts)]
 
 
 def _loop_pieces(pts: np.ndarray, o: FitOptions, turns: Optional[Turns] = None) -> Optional[List[Piece]]:
