@@ -109,6 +109,40 @@ def test_ddp_two_ranks_equal_one_process_and_resume_continues(data, tmp_path):
     assert [x["steps"] for x in rows] == [2, 4] and abs(rows[1]["loss"] - ref[1]["loss"]) < 1e-5
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_two_node_rendezvous_equals_one_process(data, tmp_path):
+    """torchrun's multi-node path on one machine: two launchers (--nnodes 2, one rank each) meet
+    through a c10d rendezvous on localhost, as two hosts would, and train the run of one process
+    at the same global batch."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["train", "--data", str(data), "--out", str(one), "--epochs", "1", "--batch-size", "4"] + ARGS) == 0
+    port = _free_port()
+    cmd = ["-m", "nervecore", "train", "--data", str(data), "--out", str(two), "--epochs", "1", "--batch-size", "2"] + ARGS
+    nodes = [subprocess.Popen([sys.executable, "-m", "torch.distributed.run", "--nnodes", "2", "--node-rank", str(i),
+                               "--nproc_per_node", "1", "--rdzv-backend", "c10d", "--rdzv-id", "nervecore-test",
+                               "--rdzv-endpoint", f"127.0.0.1:{port}"] + cmd,
+                              env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    try:
+        outs = [p.communicate(timeout=300) for p in nodes]
+    finally:
+        for p in nodes:
+            p.kill()
+    assert [p.returncode for p in nodes] == [0, 0], [o[1][-2000:] for o in outs]
+    cfg = json.loads((two / "config.json").read_text())
+    assert (cfg["batch_size"], cfg["ranks"]) == (2, 2)
+    assert [json.loads(r)["steps"] for r in (two / "log.jsonl").read_text().splitlines()] == [2]
+    assert _max_diff(_weights(one), _weights(two)) < 1e-5
+    assert sum(o[0].strip() == str(two / "model.npz") for o in outs) == 1  # rank 0 alone prints
+
+
 _JAX_DEVICES = r"""
 import json, sys, numpy as np
 sys.path.insert(0, sys.argv[1])
