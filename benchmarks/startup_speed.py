@@ -15,6 +15,9 @@ time, all threads) next to the wall ones. Sections:
 - ``train``: samples/s of ``Model.fit`` (epochs of 4 synthetic 32768-point parts; the input
   policy thins them to ~20k points) for torch (fast encoder), torch (``reference=True``, the
   plain autograd form) and JAX, interleaved per epoch; one thread each.
+- ``workers``: steady-state ``Model.fit`` samples/s of the two torch forms with the input
+  preparation in this process and in ``--workers`` processes ahead of the step (``nervecore
+  train --workers N``).
 - ``ratios``: torch / JAX time of one training step and one forward pass on the same inputs.
 - ``threads``: torch step and forward with 1 and 2 intra-op threads (``--spin N`` starts N
   busy processes for the duration: "busy" on an otherwise idle machine).
@@ -192,21 +195,13 @@ def section_train(args) -> None:
     set_threads(1)
     torch.set_num_threads(1)
     shapes = _shapes()
-    models = {}
-    for name in ("torch", "torch reference", "jax"):
-        try:
-            m = create_model(name.split()[0], seed=0)
-        except ImportError as exc:
-            print(f"(skipping {name}: {exc})")
-            continue
-        if name == "torch reference":
-            from nervecore_torch.network import NerveNet
-
-            m.net = NerveNet(m.config, reference=True)
-            m._layout = m.net.named_layout()
-            m.set_weights(create_model("torch", seed=0).get_weights())
+    models = _torch_models()
+    try:
+        models["jax"] = create_model("jax", seed=0)
+    except ImportError as exc:
+        print(f"(skipping jax: {exc})")
+    for m in models.values():
         m.fit(shapes[:1])  # warm-up (JAX: compilation)
-        models[name] = m
     wall = {n: [] for n in models}
     cpu = {n: [] for n in models}
     for _ in range(args.repeats):
@@ -241,6 +236,54 @@ def _step_and_forward(model, inputs, targets, repeats):
         out["forward"].append(time.perf_counter() - t0)
         out["forward_cpu"].append(time.process_time() - c0)
     return out
+
+
+def _torch_models():
+    """The torch model with its fast encoder and with the plain autograd form, the same weights."""
+    from nervecore.network import create_model
+    from nervecore_torch.network import NerveNet
+
+    fast = create_model("torch", seed=0)
+    plain = create_model("torch", seed=0)
+    plain.net = NerveNet(plain.config, reference=True)
+    plain._layout = plain.net.named_layout()
+    plain.set_weights(fast.get_weights())
+    return {"torch": fast, "torch reference": plain}
+
+
+def section_workers(args) -> None:
+    """Steady-state Model.fit samples/s with the input preparation in this process (workers 0)
+    and in ``--workers`` processes ahead of the step (the first 3 steps of each epoch, which
+    include the workers' start-up, are left out)."""
+    import torch
+
+    from nervecore.threads import set_threads
+
+    set_threads(1)
+    torch.set_num_threads(1)
+    shapes = _shapes(12)
+    models = _torch_models()
+    for m in models.values():
+        m.fit(shapes[:1])  # warm-up
+    counts = (0, args.workers)
+    rate = {(n, w): [] for n in models for w in counts}
+    for _ in range(args.repeats):
+        for name, m in models.items():
+            for w in counts:
+                stamps: list = []
+                m.fit(shapes, workers=w, progress=lambda *_: stamps.append(time.perf_counter()))
+                rate[(name, w)].append((len(stamps) - 3) / (stamps[-1] - stamps[2]))
+    print(f"\n## Training with input preparation in workers: Model.fit samples/s, steady state (steps 4-12 of "
+          f"12 synthetic 32768-point parts per epoch; one torch thread), median of {args.repeats}; {_load()}")
+    print("| encoder | workers 0 | workers " + str(args.workers) + " |")
+    print("|---|---|---|")
+    med = {k: float(np.median(v)) for k, v in rate.items()}
+    for name in models:
+        print(f"| {name} | {med[(name, 0)]:.2f} | {med[(name, args.workers)]:.2f} |")
+    w = args.workers
+    print(f"fast / reference: {med[('torch', 0)] / med[('torch reference', 0)]:.2f}x with workers 0, "
+          f"{med[('torch', w)] / med[('torch reference', w)]:.2f}x with workers {w}; fast with workers {w} / "
+          f"reference with workers 0: {med[('torch', w)] / med[('torch reference', 0)]:.2f}x")
 
 
 def section_ratios(args) -> None:
@@ -333,12 +376,13 @@ def section_big(args) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sections", nargs="+", default=["cli", "train", "ratios", "threads", "big"],
-                    choices=["cli", "train", "ratios", "threads", "big"])
+                    choices=["cli", "train", "workers", "ratios", "threads", "big"])
     ap.add_argument("--baseline", help="another source tree to compare (cli, big)")
     ap.add_argument("--file", help="point cloud for the cli section (default: an .xyz of the first dev-set part)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--big-repeats", type=int, default=1)
     ap.add_argument("--sizes", type=int, nargs="+", default=[4096, 32768, 262144, 1048576])
+    ap.add_argument("--workers", type=int, default=1, help="workers section: preparation processes (default 1)")
     ap.add_argument("--spin", type=int, default=0, help="threads section: start N busy processes meanwhile")
     ap.add_argument("--backends", nargs="+", default=["torch", "numpy"], help="big section: backends of this tree")
     args = ap.parse_args()
