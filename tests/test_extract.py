@@ -166,6 +166,45 @@ def test_shallow_corners_below_the_corner_angle_split_into_lines(seed):
     assert [c.kind for c in fit_path(two, closed=False, resolution=32, split_turn=60.0)] == ["bspline"]
 
 
+def _random_chain(seed: int, r: int = 32) -> np.ndarray:
+    """Two or three lines and arcs (radius 3-7 l) with kinks of up to 40 degrees between them,
+    vertices about a cube apart, jittered by 0.1 l."""
+    l = 2.0 / r
+    rng = np.random.default_rng(seed)
+    out, ang = [np.zeros(3)], 0.0
+    for _ in range(rng.integers(2, 4)):
+        if rng.random() < 0.5:
+            d = np.array([np.cos(ang), np.sin(ang), 0.0])
+            for _ in range(rng.integers(5, 14)):
+                out.append(out[-1] + d * l)
+        else:
+            rad, sweep = rng.uniform(3, 7) * l, rng.uniform(0.6, 2.0) * rng.choice([-1, 1])
+            n = max(4, int(abs(sweep) * rad / l))
+            for _ in range(n):
+                ang += sweep / n
+                out.append(out[-1] + np.array([np.cos(ang), np.sin(ang), 0.0]) * (abs(sweep) * rad / n))
+        ang += np.radians(rng.uniform(-40, 40))
+    pts = np.array(out)
+    pts[1:-1, :2] += rng.normal(0.0, 0.1 * l, (len(pts) - 2, 2))
+    return pts
+
+
+@pytest.mark.parametrize("seed", [258, 411, 674])
+def test_a_cut_inside_an_arc_is_merged_back(seed):
+    from nervecore.fitting import fit_path
+    from nervecore.fitting.primitives import prim
+    from nervecore.fitting.segmentation import path_pieces
+
+    # the chain's sharpest turn lies inside an arc: the split cuts there, and the two pieces
+    # either side of the cut are one arc again
+    pts = _random_chain(seed)
+    pieces = path_pieces(pts, False, 32)
+    assert len(pieces) == 2 and all(p.fit.kind in ("line", "arc") for p in pieces)
+    l = 2.0 / 32
+    assert prim(np.concatenate([pieces[0].points, pieces[1].points[1:]]), 0.25 * l, 0.75 * l, 20.0) is None
+    assert [c.kind for c in fit_path(pts, False, 32, split_pieces=1)] == ["bspline"]
+
+
 def test_fitters_hold_ends_and_reject_degenerate_input():
     rng = np.random.default_rng(3)
     pts = np.cumsum(rng.normal(size=(30, 3)), axis=0)

@@ -313,6 +313,12 @@ def _split_at_turns(pts: np.ndarray, o: FitOptions, most: int) -> Optional[List[
             got = _split_at_turns(side, o, left)
         if got is None or len(got) > left:
             return None
+        if out:  # the two pieces either side of the cut may be one primitive (a cut inside an arc)
+            union = np.concatenate([out[-1].points, got[0].points[1:]])
+            f = prim(union, o.fit_tol_len, o.fit_max_len, o.flat_turn)
+            if f is not None:
+                out[-1:] = [Piece(f, union)]
+                got = got[1:]
         out += got
     return out
 
