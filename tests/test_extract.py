@@ -192,6 +192,7 @@ def _random_chain(seed: int, r: int = 32) -> np.ndarray:
 @pytest.mark.parametrize("seed", [258, 411, 674])
 def test_a_cut_inside_an_arc_is_merged_back(seed):
     from nervecore.fitting import fit_path
+    from nervecore.fitting.options import FitOptions
     from nervecore.fitting.primitives import prim
     from nervecore.fitting.segmentation import path_pieces
 
@@ -200,8 +201,8 @@ def test_a_cut_inside_an_arc_is_merged_back(seed):
     pts = _random_chain(seed)
     pieces = path_pieces(pts, False, 32)
     assert len(pieces) == 2 and all(p.fit.kind in ("line", "arc") for p in pieces)
-    l = 2.0 / 32
-    assert prim(np.concatenate([pieces[0].points, pieces[1].points[1:]]), 0.25 * l, 0.75 * l, 20.0) is None
+    o = FitOptions.build(32, {})
+    assert prim(np.concatenate([pieces[0].points, pieces[1].points[1:]]), o.fit_tol_len, o.fit_max_len, o.flat_turn) is None
     assert [c.kind for c in fit_path(pts, False, 32, split_pieces=1)] == ["bspline"]
 
 
