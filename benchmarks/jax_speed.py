@@ -1,7 +1,7 @@
 """CPU speed of the JAX backend per width: compile times, ``predict`` after compilation, a train step.
 
     python benchmarks/jax_speed.py [--widths 32] [--resolution 32] [--points 32768]
-                                   [--repeats 5] [--compare-torch] [--parity]
+                                   [--repeats 5] [--compare-torch] [--parity] [--threads auto]
 
 Same protocol as ``benchmarks/model_speed.py`` (same synthetic part, whose cloud and curves it
 imports from there): ``predict`` is end to end (normalisation, kNN, pooling indices, masks,
@@ -13,6 +13,7 @@ three jit functions) and for the train step. ``--compare-torch`` times the torch
 predict and train step in the same process, so both columns see the same (shared) machine.
 ``--parity`` also trains a torch model 5 steps on the part, loads its weights file in JAX and
 prints the largest differences of the outputs (on every M_o cube) and of the occupied cubes.
+``--threads N`` sets both backends' network threads as the commands' option does.
 Times are medians of wall-clock runs; ``CPU s`` is the median process CPU time of predict
 (all threads; steadier than wall time on a shared machine).
 """
@@ -69,7 +70,11 @@ def main() -> None:
     ap.add_argument("--train-repeats", type=int, default=3)
     ap.add_argument("--compare-torch", action="store_true")
     ap.add_argument("--parity", action="store_true")
+    ap.add_argument("--threads", default="auto", help="network threads of both backends (as the commands' --threads)")
     args = ap.parse_args()
+    from nervecore.threads import set_threads
+
+    set_threads(args.threads)  # before JAX is imported: XLA reads its thread flags once
 
     shape = synthetic_part(args.points)
     import jax
