@@ -26,7 +26,9 @@ from .arcs import arc_fit
 from .fit import Fit, Piece
 from .kernels import cross_floats, dot3, floats3
 from .line_corners import snap_line_corners
+from .line_refit import refit_line_ends
 from .meeting_points import junction_points_flat
+from .nearest import closest_on_fit
 from .options import FitOptions
 from .primitives import prim
 from .segmentation import end_tangents, piece_curve, pieces_of_path
@@ -106,37 +108,6 @@ def _merge_at_junctions(pieces: List[Piece], ends: List[List[int]], o: FitOption
     return [p for p, a in zip(pieces, alive) if a]
 
 
-def _closest_on(fit, p: np.ndarray) -> Optional[np.ndarray]:
-    """The point of a line or arc fit nearest to p (None for other kinds). Python floats:
-    a part has hundreds of these 3-vector problems."""
-    kind, q = fit.kind, fit.params
-    px, py, pz = floats3(p)
-    if kind == "line":
-        ax, ay, az = floats3(q["start"])
-        bx, by, bz = floats3(q["end"])
-        dx, dy, dz = bx - ax, by - ay, bz - az
-        den = dx * dx + dy * dy + dz * dz
-        t = 0.0 if den == 0 else min(1.0, max(0.0, ((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / den))
-        return np.array([ax + t * dx, ay + t * dy, az + t * dz])
-    if kind == "arc":
-        c = floats3(q["center"])
-        n = floats3(q["normal"])
-        x = floats3(q["x_axis"])
-        r = float(q["radius"])
-        y = cross_floats(n, x)
-        w = (px - c[0], py - c[1], pz - c[2])
-        t1 = float(q["angles"][1])
-        sgn, span = (1.0 if t1 >= 0 else -1.0), abs(t1)
-        phi = (sgn * math.atan2(dot3(w, y), dot3(w, x))) % (2 * math.pi)  # along the arc's direction
-        if phi <= span:
-            th = sgn * phi
-        else:  # beyond the arc: its nearer end
-            th = t1 if phi - span < 2 * math.pi - phi else 0.0
-        ct, st = r * math.cos(th), r * math.sin(th)
-        return np.array([c[i] + ct * x[i] + st * y[i] for i in range(3)])
-    return None
-
-
 def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, through) -> None:
     """Make curves ending at a junction that another curve now runs through end on it.
 
@@ -162,7 +133,7 @@ def _snap_to_through_curves(pieces: List[Piece], alive: List[bool], at, parent, 
                 continue
             fit, sup = pieces[i]
             end = sup[0] if side == 0 else sup[-1]
-            pnt = _closest_on(pieces[t].fit, end)
+            pnt = closest_on_fit(pieces[t].fit, end)
             if pnt is None or not np.all(np.isfinite(pnt)):
                 continue
             sup = sup.copy()
@@ -210,8 +181,10 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
     """Parametric curves of a (refined) PWL graph, in the graph's frame.
 
     ``options`` override :data:`nervecore.fitting.FIT_DEFAULTS` (tolerances in units of the
-    cube edge ``l = 2 / resolution``), plus ``merge_junctions`` (default True) and
-    ``snap_corners`` (default True: :mod:`nervecore.fitting.line_corners`). Isolated
+    cube edge ``l = 2 / resolution``), plus ``merge_junctions`` (default True),
+    ``snap_corners`` (default True: :mod:`nervecore.fitting.line_corners`) and ``line_axes``
+    (default True: the ends of long lines onto their vertices' least-squares axis,
+    :mod:`nervecore.fitting.line_refit`). Isolated
     vertices give no curve. Never raises on a valid :class:`PWL`.
     """
     if not isinstance(pwl, PWL):
@@ -220,6 +193,7 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     merge = bool(options.pop("merge_junctions", True))
     snap = bool(options.pop("snap_corners", True))
+    axes = bool(options.pop("line_axes", True))
     o = FitOptions.build(int(resolution), options)
     deg = pwl.degrees()
     pieces: List[Piece] = []
@@ -250,4 +224,6 @@ def extract_curves(pwl: PWL, resolution: int, **options) -> List[Curve]:
         pieces = _merge_at_junctions(pieces, ends, o)
     if snap and o.split:
         pieces = snap_line_corners(pieces, o)
+    if axes and o.split:
+        pieces = refit_line_ends(pieces, o)
     return [piece_curve(p) for p in pieces]
