@@ -23,7 +23,7 @@ from .fit import Piece
 from .lines import line_fit
 from .options import FitOptions
 
-__all__ = ["snap_line_corners", "principal_line", "principal_lines", "nearest_point_to_lines", "MIN_ANGLE", "MAX_SHIFT",
+__all__ = ["snap_line_corners", "principal_line", "principal_lines", "nearest_point_to_lines", "nearest_moves", "MIN_ANGLE", "MAX_SHIFT",
            "MIN_INTERIOR"]
 
 #: two lines must cross at more than this (degrees) to fix a corner
@@ -98,11 +98,9 @@ def snap_line_corners(pieces: List[Piece], o: FitOptions) -> List[Piece]:
             if (np.abs(d @ d.T) < cos_min).any():  # two of them cross: the point is fixed
                 keys.append(key)
                 members.append(rows)
-    if not keys:
+    moves = nearest_moves(centres, dirs, keys, members, MAX_SHIFT * o.l)
+    if not moves:
         return list(pieces)
-    new = _nearest_points(centres, dirs, members, np.array(keys))
-    shift = np.linalg.norm(new - np.array(keys), axis=1)
-    moves = {k: x for k, x, s in zip(keys, new, shift.tolist()) if 0.0 < s <= MAX_SHIFT * o.l}
     # Keep the fit test: a line whose new chord misses one of its vertices by more than
     # fit_max drops the moves at both its ends (repeated until every moved line fits).
     while True:
@@ -124,6 +122,18 @@ def snap_line_corners(pieces: List[Piece], o: FitOptions) -> List[Piece]:
     for i, (f, pts) in fits.items():
         out[i] = Piece(f, pts)
     return out
+
+
+def nearest_moves(centres: np.ndarray, dirs: np.ndarray, keys: List[Tuple[float, ...]], members: List[List[int]],
+                  limit: float) -> Dict[Tuple[float, ...], np.ndarray]:
+    """End point -> its new position, the point nearest to its group of lines (``members[g]``:
+    rows of ``centres`` and ``dirs``, the old point as the prior), for the points that move
+    by more than 0 and at most ``limit``."""
+    if not keys:
+        return {}
+    new = _nearest_points(centres, dirs, members, np.array(keys))
+    shift = np.linalg.norm(new - np.array(keys), axis=1)
+    return {k: x for k, x, s in zip(keys, new, shift.tolist()) if 0.0 < s <= limit}
 
 
 def _nearest_points(centres: np.ndarray, dirs: np.ndarray, members: List[List[int]], prior: np.ndarray,

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from .arcs import arc_fit
 from .fit import Fit, Piece
-from .line_corners import MIN_ANGLE, MIN_INTERIOR, _nearest_points, principal_lines
+from .line_corners import MIN_ANGLE, MIN_INTERIOR, nearest_moves, principal_lines
 from .lines import line_fit
 from .nearest import closest_on_fit
 from .options import FitOptions
@@ -148,11 +148,9 @@ def refit_line_ends(pieces: List[Piece], o: FitOptions) -> List[Piece]:
             continue  # a corner of crossing lines: line_corners' business
         keys.append(key)
         members.append(rows)
-    if not keys:
+    moves = nearest_moves(centres, dirs, keys, members, MAX_SHIFT * o.l)
+    if not moves:
         return list(pieces)
-    new = _nearest_points(centres, dirs, members, np.array(keys))
-    shift = np.linalg.norm(new - np.array(keys), axis=1)
-    moves = {k: x for k, x, s in zip(keys, new, shift.tolist()) if 0.0 < s <= MAX_SHIFT * o.l}
     mx = o.fit_max_len
 
     def sources(k: Key, seen: set) -> set:
