@@ -122,6 +122,17 @@ def test_a_move_beyond_max_shift_or_breaking_a_fit_is_not_made():
     assert np.array_equal(out.points[0], pts[0]) and MAX_SHIFT < 3
 
 
+def test_a_move_that_would_break_a_short_line_ending_there_is_dropped():
+    """The shared end sits 0.95 l off the long line's axis; moving it would leave the short
+    line's chord 0.9 l from its middle vertex (over fit_max), so the point stays."""
+    shared = np.array([0.0, 0.95 * L, 0.0])
+    long_pts = straight(np.array([-20 * L, 0.0, 0.0]), np.zeros(3), 21)
+    long_pts[-1] = shared
+    short_pts = np.array([shared, [0.05 * L, 0.95 * L, 0.0], [10 * L, 0.95 * L, 0.0]])
+    out = refit_line_ends([line_piece(long_pts), line_piece(short_pts)], O)
+    assert np.array_equal(out[0].points[-1], shared) and np.array_equal(out[1].points[0], shared)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(2, 6), st.floats(0.0, 0.2), st.integers(0, 2**16))
 def test_refit_keeps_shared_ends_shared_and_every_curve_fitting(n_sides, noise, seed):
