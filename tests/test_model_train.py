@@ -71,6 +71,28 @@ def test_train_writes_checkpoints_logs_and_resumes(data, tmp_path, capsys):
     assert "options differ" in capsys.readouterr().err
 
 
+def test_resume_keeps_the_runs_validation_choice(data, tmp_path, capsys):
+    d, v = data
+    quiet = tmp_path / "quiet"  # started with --val none: a resume without --val does not validate
+    assert main(["train", "--data", str(d), "--out", str(quiet), "--epochs", "1", "--val", "none"] + ARGS) == 0
+    assert main(["train", "--data", str(d), "--out", str(quiet), "--epochs", "2", "--resume"] + ARGS) == 0
+    assert ["val" in r for r in _log(quiet)] == [False, False]
+    own = tmp_path / "own"  # started with --val DIR: a resume without --val validates on DIR again
+    assert main(["train", "--data", str(d), "--out", str(own), "--epochs", "1", "--val", str(v)] + ARGS) == 0
+    assert main(["train", "--data", str(d), "--out", str(own), "--epochs", "2", "--resume"] + ARGS) == 0
+    assert [r["val"]["shapes"] for r in _log(own)] == [1, 1]
+    # An explicit --val wins over the run's choice.
+    assert main(["train", "--data", str(d), "--out", str(own), "--epochs", "3", "--resume", "--val", "none"] + ARGS) == 0
+    assert "val" not in _log(own)[-1]
+    # The run's directory is gone (another machine): the resume says so and goes on without validation.
+    capsys.readouterr()
+    for f in v.iterdir():
+        f.unlink()
+    v.rmdir()
+    assert main(["train", "--data", str(d), "--out", str(own), "--epochs", "4", "--resume"] + ARGS) == 0
+    assert "not here" in capsys.readouterr().err and "val" not in _log(own)[-1]
+
+
 def test_train_validates_the_whole_pipeline_on_request(data, tmp_path):
     d, v = data
     run = tmp_path / "run"

@@ -80,9 +80,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(default 0.25; 0 = every point)")
     p.add_argument("--lr", dest="learning_rate", type=float, default=None, help="Adam learning rate (default 5e-4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the shuffling (default 0)")
-    p.add_argument("--val", default="auto",
+    p.add_argument("--val", default=None,
                    help="validation shapes (.npz with points and curves): a directory, 'auto' = the ABC dev set "
-                        "if present, 'none' = no validation")
+                        "if present, 'none' = no validation (default: auto; with --resume, the run's own choice)")
     p.add_argument("--val-limit", type=int, default=None, help="validate on the first N shapes only")
     p.add_argument("--val-pipeline", action="store_true",
                    help="validate the whole pipeline (refinement, parametric curves: nervecore.evaluation) "
@@ -171,6 +171,28 @@ def dev_set_dir() -> Optional[Path]:
 
 
 # ---------------------------------------------------------------------- validation
+def _validation_dir(val: Optional[str], previous: Dict[str, object], dev: Optional[Path]) -> Optional[Path]:
+    """The directory a run validates on: ``--val`` when given; else a resumed run's own choice
+    (``config.json``'s ``validation``: a path, or null for none); else ``auto`` (the ABC dev set
+    when this checkout has it)."""
+    if val is None and "validation" in previous:
+        kept = previous["validation"]
+        if kept is None:
+            return None
+        if Path(kept).is_dir():
+            return Path(kept)
+        print(f"--resume: the run validated on {kept}, which is not here; going on without validation "
+              f"(choose with --val)", file=sys.stderr)
+        return None
+    if val is None or val == "auto":
+        return dev
+    if val == "none":
+        return None
+    if not Path(val).is_dir():
+        raise FileNotFoundError(f"--val {val}: no such directory")
+    return Path(val)
+
+
 def load_validation(directory: Path, limit: Optional[int] = None) -> List[tuple]:
     """(name, points, curves) of every .npz in ``directory`` (dev-set layout or project samples)."""
     from nervecore.data import load_sample
@@ -342,14 +364,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--data {data}: no training shapes (*.npz) found")
 
     dev = dev_set_dir()
-    if args.val == "none":
-        val_dir = None
-    elif args.val == "auto":
-        val_dir = dev
-    else:
-        val_dir = Path(args.val)
-        if not val_dir.is_dir():
-            raise FileNotFoundError(f"--val {val_dir}: no such directory")
+    previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
+    val_dir = _validation_dir(args.val, previous, dev)
     if dev is not None and data.resolve() == dev:
         raise UsageError(f"--data {data} is the ABC dev set, which is for validation only; train on a built data set")
 
@@ -372,7 +388,6 @@ def run(args: argparse.Namespace) -> int:
             model = _init_model(args, arch)
         else:
             model = create_model(args.backend, seed=args.seed, **arch)
-    previous = json.loads(cfg_path.read_text()) if args.resume and cfg_path.is_file() else {}
     ranks = w.size if w.distributed else (args.devices or 1)
     if args.batch_size is None:
         args.batch_size = int(previous.get("batch_size", 1) * previous.get("ranks", 1)) // ranks if args.resume else 1
