@@ -181,6 +181,13 @@ def test_init_starts_a_new_run_from_weights(data, tmp_path, capsys):
     cfg8, w8, _, _ = read_weights(fine / "checkpoint.npz")
     assert cfg8.resolution == 8 and cfg8.width == 8
     assert {n: w8[n].shape for n in w8} == {n: w0[n].shape for n in w0}
+    # A larger width widens the weights (the same function before the first step) and trains on.
+    wide = tmp_path / "wide"
+    assert main(["train", "--data", str(d), "--out", str(wide), "--epochs", "1", "--val", "none", "--init",
+                 str(first / "model.npz"), "--width", "12", "--quiet"]) == 0
+    cfg12, w12, _, _ = read_weights(wide / "checkpoint.npz")
+    assert cfg12.width == 12 and w12["encoder0.conv0.weight"].shape == (3, 3, 3, 12, 12)
+    assert json.loads((wide / "config.json").read_text())["model"]["width"] == 12
 
 
 def test_augment_lists(data, tmp_path, capsys):

@@ -94,7 +94,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "with --cache. Default: none, or the resumed run's choice")
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="start a new run from these weights (any weights or checkpoint file; its architecture, a "
-                        "fresh optimizer with --lr); e.g. fine-tune the packaged model")
+                        "fresh optimizer with --lr); e.g. fine-tune the packaged model. A --width above "
+                        "the weights' widens them first, computing the same function (copied units)")
     p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=0, metavar="STEPS",
                    help="also write checkpoint.npz every STEPS steps inside an epoch; --resume continues from "
                         "the same step of the same shuffled epoch (default: only at epoch ends)")
@@ -614,14 +615,19 @@ def _check_device(args) -> None:
 
 
 def _init_model(args, arch: dict):
-    """A new run's model from ``--init`` weights: their architecture (flags must agree), the
-    given learning rate, a fresh optimizer and counters."""
+    """A new run's model from ``--init`` weights: their architecture (flags must agree; a
+    larger ``--width`` widens the weights, :mod:`nervecore.network.widen`), the given learning
+    rate, a fresh optimizer and counters."""
     import dataclasses
 
     from nervecore.cli import UsageError
     from nervecore.network import backend_class, read_weights
 
     config, weights, _, _ = read_weights(args.init)
+    if arch.get("width", config.width) > config.width:
+        from nervecore.network.widen import widen_weights
+
+        config, weights = widen_weights(weights, config, arch["width"], seed=args.seed)
     clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k not in _INIT_FREE and getattr(config, k) != v}
     if clash:
         what = ", ".join(f"{k}={v} (--init weights: {c})" for k, (v, c) in clash.items())
