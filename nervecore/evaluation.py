@@ -88,15 +88,14 @@ def perturb(points: np.ndarray, resolution: int, noise: float = 0.0, n_points: O
 Predictor = Callable[[np.ndarray, List[np.ndarray]], NerveGrid]
 
 
-def network_predictor(model, tta: int = 1) -> Predictor:
+def network_predictor(model, tta: int | str = "auto") -> Predictor:
     """``predict(points, curves)`` of a trained model (the curves are not looked at);
-    ``tta`` > 1 averages that many symmetric copies (``Model.predict(points, tta=K)``)."""
-    from .network import check_tta
+    ``tta`` > 1 averages that many symmetric copies (``Model.predict(points, tta=K)``),
+    ``"auto"`` decides per cloud by its size (:func:`nervecore.network.resolve_tta`)."""
+    from .network import resolve_tta
 
-    k = check_tta(tta)
-    if k == 1:
-        return lambda points, curves: model.predict(points)
-    return lambda points, curves: model.predict(points, tta=k)
+    resolve_tta(tta, 0)  # a bad value fails here, not at the first shape
+    return lambda points, curves: model.predict(points, tta=tta)
 
 
 def teacher_forced_grid(model, points, curves) -> NerveGrid:

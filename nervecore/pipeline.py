@@ -147,26 +147,27 @@ def extract(
     model=None,
     refine_options: Optional[dict] = None,
     curve_options: Optional[dict] = None,
-    tta: int = 1,
+    tta: int | str = "auto",
 ) -> Result:
     """Sharp feature curves of a raw point cloud (N, 3) in any frame.
 
     ``model`` (from :func:`nervecore.load_model`) is reused when given; otherwise the
     ``backend``'s model is loaded from ``weights`` (``None``: the packaged default).
     ``tta`` > 1 averages the network over that many symmetric copies of the cloud
-    (``Model.predict(points, tta=K)``; 1 = off).
+    (``Model.predict(points, tta=K)``; 1 = off); ``"auto"`` (the default) is 1 below 131072
+    points and 4 from there up (:func:`nervecore.network.resolve_tta`).
     """
-    from .network import check_points, check_tta, load_model
+    from .network import check_points, load_model, resolve_tta
     from .grid import check_scale
 
     pts = check_points(points)
-    k = check_tta(tta)
+    k = resolve_tta(tta, len(pts))
     t0 = time.perf_counter()
     if model is None:
         model = load_model(backend, weights)
     check_scale(pts, model.resolution)
     t1 = time.perf_counter()
-    grid = model.predict(pts) if k == 1 else model.predict(pts, tta=k)
+    grid = model.predict(pts, tta=k)
     t2 = time.perf_counter()
     result = from_grid(grid, refine_options, curve_options)
     result.timings.update({"load_model": t1 - t0, "predict": t2 - t1})

@@ -5,6 +5,7 @@ under the input policy."""
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 import subprocess
 import sys
 import textwrap
@@ -82,13 +83,12 @@ def test_prediction_memory_per_point_is_bounded():
 
 def test_big_cloud_curves_match_its_subsample_under_the_input_policy():
     """At a quarter of the issue's scale (262144 points against a 131072-point subsample): with the
-    input policy both thin to about one point per l/4 voxel, the two grids agree on 98-99 % of
-    their occupied cubes and set faces, and the curves nearly agree. Not exactly: the few cubes
-    near the occupancy threshold that differ can decide a junction or a circle. With the packaged
-    file of 2026-12-15 (epoch 5) this part gave 14 curves against 15; with the epoch-11 file 15
-    against 16 (curve CD 1.6e-3, the subsample draws one more arc), and two other seeds 15 / 16
-    (CD 4e-5) and 17 / 14 (CD 3e-4): the issue's exact match (same count, CD < 1e-4) is not
-    robust, so this asserts what holds."""
+    input policy both thin to about one point per l/4 voxel, and both are big enough for
+    ``tta="auto"`` to average 4 symmetric copies. The two grids still differ in a few cubes near
+    the occupancy threshold (98-99 % agree), but the curves are the same: the GT's 12 lines and 2
+    circles, CD between the two sets 2e-6 to 3e-6 on seeds 1-5. With one copy the same cubes
+    decided a junction or a circle (14 against 15 curves, CD up to 1.6e-3, with every packaged
+    file since the input policy; benchmarks/big_cloud_match.py)."""
     if not default_weights_path(32).is_file():
         pytest.skip("no packaged weights")
     pytest.importorskip("torch")
@@ -114,8 +114,33 @@ def test_big_cloud_curves_match_its_subsample_under_the_input_policy():
     a, b = big.grid, small.grid
     assert (a.occupancy & b.occupancy).sum() >= 0.95 * (a.occupancy | b.occupancy).sum()
     assert (a.orientation & b.orientation).sum() >= 0.95 * (a.orientation | b.orientation).sum()
-    # nearly the same curves: at most two more or fewer, and close samples
-    assert abs(len(big.curves) - len(small.curves)) <= 2 and min(len(big.curves), len(small.curves)) >= 12
+    # the same curves: the same count and kinds (here the GT's), CD between them < 1e-4
+    kinds = [Counter(c.kind for c in r.curves) for r in (big, small)]
+    assert kinds[0] == kinds[1] == Counter(line=12, circle=2)
     cd, _ = curve_distances(curve_points(big.curves), curve_points(small.curves))
-    assert cd < 5e-3
+    assert cd < 1e-4
     assert len(prepare_inputs(pts, model.config).points) < 1.2 * len(prepare_inputs(sub, model.config).points)
+
+
+def test_auto_tta_averages_big_clouds_only(monkeypatch):
+    """``tta="auto"`` (the default of predict, extract and the CLI) is one pass below
+    AUTO_TTA_POINTS points and AUTO_TTA copies from there up; an explicit K always wins."""
+    from nervecore.network import AUTO_TTA, AUTO_TTA_POINTS, create_model, resolve_tta
+
+    assert resolve_tta("auto", AUTO_TTA_POINTS - 1) == 1 and resolve_tta("auto", AUTO_TTA_POINTS) == AUTO_TTA == 4
+    assert resolve_tta(2, 10) == 2 and resolve_tta(1, 10**7) == 1
+    for bad in ("sometimes", 0, 49, True):
+        with pytest.raises(ValueError, match="tta must be"):
+            resolve_tta(bad, 10)
+    model = create_model("numpy", resolution=8, width=4)
+    seen = []
+    real = type(model)._forward_tta
+    monkeypatch.setattr(type(model), "_forward_tta", lambda self, i, nn, k: seen.append(k) or real(self, i, nn, k))
+    monkeypatch.setattr("nervecore.network.base.AUTO_TTA_POINTS", 3000)  # small clouds stand in for big ones
+    pts = box_shape(4000, seed=1).points
+    model.predict(pts[:2999])
+    model.predict(pts[:3000])
+    model.predict(pts[:3000], tta=1)
+    assert seen == [4]
+    a, b = model.predict(pts), model.predict(pts, tta=4)
+    assert np.array_equal(a.occupancy, b.occupancy) and np.array_equal(a.points, b.points)

@@ -17,6 +17,7 @@ import json
 from pathlib import Path
 from typing import List
 
+from nervecore.commands import tta_option
 from nervecore.atomic import Staging
 
 EXAMPLES = """examples:
@@ -47,9 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0, help="Gaussian noise sigma in cube edges l (paper: 0.25, 0.5)")
     p.add_argument("--points", type=int, help="resample every cloud to this many points (paper: 16384 8192 4096)")
     p.add_argument("--seed", type=int, default=0, help="seed of the stress tests (default: 0)")
-    p.add_argument("--tta", type=int, default=1, metavar="K",
-                   help="average the network over K symmetric copies of each cloud (1..48; default: 1 = off); "
-                        "C_e and D_p stay teacher-forced single passes")
+    p.add_argument("--tta", default="auto", metavar="K",
+                   help="average the network over K symmetric copies of each cloud (1..48; 1 = off; default "
+                        "auto: 1 below 131072 points, 4 from there up); C_e and D_p stay teacher-forced single "
+                        "passes")
     p.add_argument("--json", type=Path, help="also write per-shape scores to this JSON file")
     p.add_argument("--plot", type=Path, metavar="DIR",
                    help="also write pictures into DIR: per shape NAME.png and NAME.html (ground truth in its own "
@@ -84,9 +86,8 @@ def run(args: argparse.Namespace) -> int:
     match_cd = MATCH_CD if args.match_cd is None else args.match_cd
     if not match_cd > 0:
         raise UsageError(f"--match-cd must be positive, got {args.match_cd}")
-    if not 1 <= args.tta <= 48:
-        raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
-    if args.gt and args.tta != 1:
+    args.tta = tta_option(args.tta)
+    if args.gt and args.tta not in (1, "auto"):
         raise UsageError("--tta averages the network; it has no effect with --gt")
     if not args.data.is_dir():
         from nervecore.data.shard import is_shard
@@ -123,7 +124,7 @@ def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging)
         model = nervecore.load_model(args.backend, args.weights)
         resolution, predict, label = (model.resolution, network_predictor(model, tta=args.tta),
                                       f"{args.backend} {model.resolution}^3")
-        if args.tta > 1:
+        if args.tta != "auto" and args.tta > 1:
             label += f" tta{args.tta}"
         options["teacher_forced"] = lambda points, curves: teacher_forced_grid(model, points, curves)
     if args.noise:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from ..cli import UsageError
+from . import tta_option
 
 FORMATS = ("json", "obj", "ply", "step", "iges", "brep")
 # extensions of each format (the first is the default name's)
@@ -100,9 +101,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace existing output files (without it nothing existing is replaced, checked at "
                         "the moment each file is put in place)")
-    p.add_argument("--tta", type=int, default=1, metavar="K",
+    p.add_argument("--tta", default="auto", metavar="K",
                    help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
-                        "about K times the network time; default: 1 = off)")
+                        "about K times the network time; 1 = off); default auto: 1 below 131072 points, 4 "
+                        "from there up (big clouds get the same curves as their subsamples)")
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -237,8 +239,7 @@ def plan(args: argparse.Namespace) -> Tuple[List[Job], List[str], bool]:
         raise UsageError(f"--out-dir {args.out_dir} is a file, not a folder")
     if not batch and not inputs[0].is_file():
         raise FileNotFoundError(f"{inputs[0]}: no such file")
-    if not 1 <= args.tta <= 48:
-        raise UsageError(f"--tta must lie in 1..48 (1 = off), got {args.tta}")
+    args.tta = tta_option(args.tta)
     jobs: List[Job] = []
     fmt = None
     for src in inputs:

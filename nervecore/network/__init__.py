@@ -10,7 +10,7 @@
 - :mod:`.registry`: backends by name, ``create_model``, ``load_model``, the packaged weights.
 """
 
-from .base import MAX_TTA, Model, check_tta
+from .base import AUTO_TTA, AUTO_TTA_POINTS, MAX_TTA, Model, check_tta, resolve_tta
 from .config import CONFIG_LIMITS, ModelConfig
 from .inputs import NetworkInputs, check_points, lower_neighbours, prepare_inputs
 from .outputs import NetworkOutputs, check_mask, outputs_to_grid
@@ -46,6 +46,9 @@ __all__ = [
     "outputs_to_grid",
     "check_points",
     "check_tta",
+    "resolve_tta",
+    "AUTO_TTA",
+    "AUTO_TTA_POINTS",
     "check_mask",
     "check_curves_input",
     "CONFIG_LIMITS",

@@ -41,9 +41,21 @@ from .outputs import NetworkOutputs, check_mask, outputs_to_grid
 from .training import Training
 from .weights import check_weights, init_weights, write_weights
 
-__all__ = ["Model", "check_tta", "MAX_TTA"]
+__all__ = ["Model", "check_tta", "resolve_tta", "MAX_TTA", "AUTO_TTA", "AUTO_TTA_POINTS"]
 
 MAX_TTA = 48  # the signed axis permutations (nervecore.symmetry)
+
+#: ``tta="auto"``: clouds of at least AUTO_TTA_POINTS points are averaged over AUTO_TTA copies,
+#: smaller ones are not. Big clouds: on the synthetic part of ``benchmarks/big_cloud_match.py``
+#: one copy gave a 1,048,576-point cloud and its 262,144-point subsample different curves on
+#: 3 of 3 seeds (circles breaking into arcs where a few cubes near the threshold differ), 4
+#: copies the same 12 lines and 2 circles on all 3 (CD between them 3e-6 to 5e-6); on 60
+#: held-out parts at 262,144 points curve F1 0.639 -> 0.674 and median parametric CD 0.00133
+#: -> 0.00097 (mean 0.00928 -> 0.00934). The copies cost about 0.3 s (torch) to 1 s (numpy)
+#: more, beside a second or more of reading and thinning such a cloud. Ordinary clouds (the
+#: 32768-point protocol, the 0.5 s predict budget) are predicted once, as before.
+AUTO_TTA = 4
+AUTO_TTA_POINTS = 131072
 
 
 def check_tta(tta) -> int:
@@ -51,6 +63,16 @@ def check_tta(tta) -> int:
     if isinstance(tta, bool) or not isinstance(tta, (int, np.integer)) or not 1 <= tta <= MAX_TTA:
         raise ValueError(f"tta must be an int from 1 (off) to {MAX_TTA} (all signed axis permutations), got {tta!r}")
     return int(tta)
+
+
+def resolve_tta(tta, n_points: int) -> int:
+    """The copies K for a cloud of ``n_points``: ``"auto"`` gives :data:`AUTO_TTA` from
+    :data:`AUTO_TTA_POINTS` points up and 1 below; an int is checked by :func:`check_tta`."""
+    if isinstance(tta, str):
+        if tta != "auto":
+            raise ValueError(f"tta must be 'auto' or an int from 1 (off) to {MAX_TTA}, got {tta!r}")
+        return AUTO_TTA if n_points >= AUTO_TTA_POINTS else 1
+    return check_tta(tta)
 
 
 class Model(Training):
@@ -151,14 +173,15 @@ class Model(Training):
     def set_weights(self, weights: Dict[str, np.ndarray]) -> None:
         self._set_weights(check_weights(weights, self.config, "set_weights"))
 
-    def predict(self, points, tta: int = 1) -> NerveGrid:
+    def predict(self, points, tta: int | str = "auto") -> NerveGrid:
         """Predict the NerVE grid of a raw point cloud (N, 3) in any frame.
 
         The cloud is normalised internally; the grid is in grid coordinates and its
         ``transform`` maps input-frame coordinates into it (``grid.transform.to_input`` maps back).
 
-        ``tta``: test-time symmetry averaging over K = ``tta`` copies (an int in 1..48; 1, the
-        default, is the plain prediction). The rule: the cloud is normalised and thinned once;
+        ``tta``: test-time symmetry averaging over K = ``tta`` copies (an int in 1..48; 1 is the
+        plain prediction; ``"auto"``, the default, is 1 for clouds below 131072 points and 4 from
+        there up, :func:`resolve_tta`). The rule: the cloud is normalised and thinned once;
         copy k sees the grid-frame points ``g @ P_k.T`` for the k-th of
         :func:`nervecore.symmetry.signed_permutations` (identity first, then flips), with the
         original kNN (isometries keep neighbours) and M_o moved by ``P_k``. Every copy decodes
@@ -169,7 +192,7 @@ class Model(Training):
         K = 48 (the whole group) the prediction is equivariant: predicting ``P`` applied to the
         cloud gives ``P`` applied to the grid. Costs about K network passes.
         """
-        k = check_tta(tta)
+        k = resolve_tta(tta, len(points) if hasattr(points, "__len__") else 0)
         if k == 1:
             inputs = prepare_inputs(points, self.config)
             return outputs_to_grid(self._forward(inputs), inputs, self.config.threshold)
