@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 jax = pytest.importorskip("jax")
@@ -292,6 +292,8 @@ def test_layout_meaning_matches_a_numpy_reference():
 @settings(max_examples=8)  # each example compiles its own shapes
 @given(st.integers(1, 5), st.integers(1, 5), st.integers(1, 6), st.integers(1, 4), st.integers(1, 3),
        st.integers(0, 2**16))
+@example(4, 3, 5, 2, 3, 0)  # the filter gradient's row blocks: several
+@example(1, 1, 1, 1, 1, 1)  # a single cube
 def test_conv_gradients_match_xla_autodiff(n0, n1, n2, c_in, c_out, seed):
     """conv3x3x3's own gradients (flipped-kernel input gradient, scanned filter gradient) equal
     XLA's autodiff of the plain three-2D-convolution form, on any grid shape."""
@@ -341,8 +343,8 @@ def test_point_block_divides_every_bucket():
 
     for n in [1, 3, 256, 320, 448, 20480, 28672, 65536]:
         b = network.point_block(point_bucket(n))
-        assert point_bucket(n) % b == 0 and b & (b - 1) == 0 and b <= 512
-    assert network.point_block(20480) == 512 and network.point_block(320) == 64
+        assert point_bucket(n) % b == 0 and b & (b - 1) == 0 and b <= 2048
+    assert network.point_block(20480) == 2048 and network.point_block(320) == 64 and network.point_block(28672) == 2048
 
 
 # ---------------------------------------------------------------------- CLI

@@ -42,40 +42,49 @@ _PRECISION = jax.lax.Precision.HIGHEST
 
 
 def _conv2d_sum(g: jax.Array, w: jax.Array) -> jax.Array:
-    """The forward 3x3x3 cross-correlation as the sum over the i offset of three 2D convolutions
-    (batch = i slices): XLA:CPU runs 2D convolutions ~5x faster than one 3D convolution."""
-    n0 = g.shape[0]
-    padded = jnp.pad(g, ((1, 1), (0, 0), (0, 0), (0, 0)))
-    out = None
-    for a in range(3):
-        y = jax.lax.conv_general_dilated(
-            padded[a : a + n0], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS, precision=_PRECISION
-        )
-        out = y if out is None else out + y
-    return out
+    """The forward 3x3x3 cross-correlation as three 2D convolutions over the i slices (batch =
+    i; XLA:CPU runs 2D convolutions ~5x faster than one 3D convolution), one per i offset of
+    the kernel, summed with their outputs shifted by one slice (zero past the ends) rather than
+    their inputs (no padded copy of the grid to slice)."""
+    y = [jax.lax.conv_general_dilated(g, w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS,
+                                      precision=_PRECISION)
+         for a in range(3)]
+    zero = jnp.zeros((1,) + y[0].shape[1:], y[0].dtype)
+    return y[1] + jnp.concatenate([zero, y[0][:-1]]) + jnp.concatenate([y[2][1:], zero])
 
 
 def conv_weight_grad(g: jax.Array, dy: jax.Array) -> jax.Array:
     """Gradient (3, 3, 3, C_in, C_out) of ``sum(conv3x3x3(g, w) * dy)`` with respect to ``w``,
-    for (n0, n1, n2, C_in) ``g`` and (n0, n1, n2, C_out) ``dy``. The three k-shifted copies of
-    the padded grid side by side, q (n0 + 2, n1 + 2, n2, 3 C_in), make every (a, b) offset of
-    one i slice a contiguous (n1 * n2, 3 C_in) block, so a scan over i does nine matmuls per
-    slice with no copies, in the cache: about 2x faster than XLA's own filter gradient here."""
-    n0, n1, n2 = g.shape[:3]
+    for (n0, n1, n2, C_in) ``g`` and (n0, n1, n2, C_out) ``dy``.
+
+    Rows: the three k-shifted copies of the padded grid side by side, flattened to
+    q ((n0 + 2) (n1 + 2) n2, 3 C_in); ``dy`` on the same rows (zero in the padding), d. The
+    (a, b) offset then is a shift of the rows by o = (a (n1 + 2) + b) n2,
+    ``dW[a, b] = sum_m q[m]^T d[m - o]``: the scan takes q in contiguous blocks of L rows (two
+    i slices) and, for each of the nine offsets, the matching window of d^T, a (C_out, L)
+    slice of a 32-wide array (cheaper to cut than a window of the 96-wide q). About 2x
+    faster than XLA's own filter gradient here (r = 32, width 32), 2.5x at r = 64."""
+    n0, n1, n2, c_in = g.shape
     c_out = dy.shape[-1]
+    rows = 2 * (n1 + 2) * n2  # L
     padded = jnp.pad(g, ((1, 1), (1, 1), (1, 1), (0, 0)))
-    q = jnp.concatenate([padded[:, :, c : c + n2] for c in range(3)], axis=-1)
+    q = jnp.concatenate([padded[:, :, c : c + n2] for c in range(3)], axis=-1).reshape(-1, 3 * c_in)
+    blocks = -(-(q.shape[0] + 2 * n2) // rows)  # the b = 2 windows reach 2 n2 rows past the grid
+    q = jnp.pad(q, ((0, blocks * rows - q.shape[0]), (0, 0))).reshape(blocks, rows, 3 * c_in)
+    most = (2 * (n1 + 2) + 2) * n2  # the largest shift
+    d = jnp.pad(dy, ((0, 0), (0, 2), (0, 0), (0, 0))).reshape(-1, c_out)
+    d_t = jnp.pad(d, ((most, blocks * rows - d.shape[0]), (0, 0))).T  # (C_out, most + blocks L)
 
-    def step(acc, i):
-        y = jax.lax.dynamic_index_in_dim(dy, i, axis=0, keepdims=False).reshape(n1 * n2, c_out)
-        blocks = []
-        for a in range(3):
-            plane = jax.lax.dynamic_index_in_dim(q, i + a, axis=0, keepdims=False)  # (n1 + 2, n2, 3 C_in)
-            blocks += [jnp.matmul(plane[b : b + n1].reshape(n1 * n2, -1).T, y, precision=_PRECISION) for b in range(3)]
-        return acc + jnp.stack(blocks), None
+    def step(acc, xs):
+        t, q_block = xs
+        w = [jnp.matmul(jax.lax.dynamic_slice_in_dim(d_t, t * rows + most - (a * (n1 + 2) + b) * n2, rows, axis=1),
+                        q_block, precision=_PRECISION)
+             for a in range(3) for b in range(3)]
+        return acc + jnp.stack(w), None
 
-    acc = jnp.zeros((9, q.shape[-1], c_out), dy.dtype)
-    return jax.lax.scan(step, acc, jnp.arange(n0))[0].reshape(3, 3, 3, g.shape[-1], c_out)
+    acc = jnp.zeros((9, c_out, 3 * c_in), dy.dtype)
+    out = jax.lax.scan(step, acc, (jnp.arange(blocks), q))[0]  # (a b, C_out, c C_in)
+    return out.reshape(3, 3, c_out, 3, c_in).transpose(0, 1, 3, 4, 2)
 
 
 @jax.custom_vjp
@@ -114,7 +123,7 @@ def mlp(x: jax.Array, params: Params, prefix: str, layers: int, slope: float, la
     return x
 
 
-def point_block(n: int, largest: int = 512) -> int:
+def point_block(n: int, largest: int = 2048) -> int:
     """Points per block of :func:`point_mlp_max`: the largest power of two <= ``largest`` that
     divides ``n`` (point buckets are m * 2^e, so blocks stay large)."""
     return min(n & -n, largest) if n else 1
