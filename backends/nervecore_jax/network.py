@@ -42,15 +42,19 @@ _PRECISION = jax.lax.Precision.HIGHEST
 
 
 def _conv2d_sum(g: jax.Array, w: jax.Array) -> jax.Array:
-    """The forward 3x3x3 cross-correlation as three 2D convolutions over the i slices (batch =
-    i; XLA:CPU runs 2D convolutions ~5x faster than one 3D convolution), one per i offset of
-    the kernel, summed with their outputs shifted by one slice (zero past the ends) rather than
-    their inputs (no padded copy of the grid to slice)."""
-    y = [jax.lax.conv_general_dilated(g, w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS,
-                                      precision=_PRECISION)
-         for a in range(3)]
-    zero = jnp.zeros((1,) + y[0].shape[1:], y[0].dtype)
-    return y[1] + jnp.concatenate([zero, y[0][:-1]]) + jnp.concatenate([y[2][1:], zero])
+    """The forward 3x3x3 cross-correlation as the sum over the i offset of three 2D convolutions
+    (batch = i slices): XLA:CPU runs 2D convolutions ~5x faster than one 3D convolution.
+    (Summing the outputs shifted by one slice instead of slicing a padded input saves ~6% of
+    CPU time but runs ~17% longer on an idle machine: XLA overlaps less of it.)"""
+    n0 = g.shape[0]
+    padded = jnp.pad(g, ((1, 1), (0, 0), (0, 0), (0, 0)))
+    out = None
+    for a in range(3):
+        y = jax.lax.conv_general_dilated(
+            padded[a : a + n0], w[a], (1, 1), ((1, 1), (1, 1)), dimension_numbers=_CONV2D_DIMS, precision=_PRECISION
+        )
+        out = y if out is None else out + y
+    return out
 
 
 def conv_weight_grad(g: jax.Array, dy: jax.Array) -> jax.Array:
