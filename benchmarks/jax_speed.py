@@ -2,6 +2,7 @@
 
     python benchmarks/jax_speed.py [--widths 32] [--resolution 32] [--points 32768]
                                    [--repeats 5] [--compare-torch] [--parity] [--threads auto]
+                                   [--kernels]
 
 Same protocol as ``benchmarks/model_speed.py`` (same synthetic part, whose cloud and curves it
 imports from there): ``predict`` is end to end (normalisation, kNN, pooling indices, masks,
@@ -14,6 +15,8 @@ predict and train step in the same process, so both columns see the same (shared
 ``--parity`` also trains a torch model 5 steps on the part, loads its weights file in JAX and
 prints the largest differences of the outputs (on every M_o cube) and of the occupied cubes.
 ``--threads N`` sets both backends' network threads as the commands' option does.
+``--kernels`` times one 3x3x3 convolution layer (r^3 x width, in and out) and its gradients,
+the backend's own filter gradient against XLA's autodiff of the plain form, interleaved.
 Times are medians of wall-clock runs; ``CPU s`` is the median process CPU time of predict
 (all threads; steadier than wall time on a shared machine).
 """
@@ -61,6 +64,43 @@ def parity(shape, resolution: int, width: int, path: Path) -> str:
             f"occupancy decisions differing at thresholds 0.1..0.9: {flips}")
 
 
+def kernels(resolution: int, widths, repeats: int) -> None:
+    """One convolution layer's forward pass, input gradient and filter gradient (the backend's
+    scan and XLA's autodiff of the plain three-2D-convolution form), interleaved."""
+    import jax
+    import jax.numpy as jnp
+    from nervecore_jax import network
+
+    print(f"\n## One 3x3x3 convolution layer at {resolution}^3, ms (median of {repeats} interleaved; wall / CPU)")
+    print("| width | forward | input gradient | filter gradient | XLA's filter gradient | XLA / own |")
+    print("|---|---|---|---|---|---|")
+    for width in widths:
+        rng = np.random.default_rng(0)
+        g = jnp.asarray(rng.normal(size=(resolution,) * 3 + (width,)), jnp.float32)
+        dy = jnp.asarray(rng.normal(size=(resolution,) * 3 + (width,)), jnp.float32)
+        w = jnp.asarray(rng.normal(size=(3, 3, 3, width, width)) * 0.05, jnp.float32)
+        plain = lambda g, w: network._conv2d_sum(g, w)  # noqa: E731
+        fns = {
+            "forward": (jax.jit(plain), (g, w)),
+            "input": (jax.jit(lambda dy, w: plain(dy, jnp.flip(w, (0, 1, 2)).swapaxes(3, 4))), (dy, w)),
+            "filter": (jax.jit(network.conv_weight_grad), (g, dy)),
+            "xla": (jax.jit(lambda g, dy: jax.vjp(lambda w: plain(g, w), w)[1](dy)[0]), (g, dy)),
+        }
+        times = {k: ([], []) for k in fns}
+        for f, a in fns.values():
+            jax.block_until_ready(f(*a))
+        for _ in range(repeats):
+            for k, (f, a) in fns.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                jax.block_until_ready(f(*a))
+                times[k][0].append(time.perf_counter() - t0)
+                times[k][1].append(time.process_time() - c0)
+        med = {k: (float(np.median(v[0])) * 1e3, float(np.median(v[1])) * 1e3) for k, v in times.items()}
+        cell = lambda k: f"{med[k][0]:.1f} / {med[k][1]:.1f}"  # noqa: E731
+        print(f"| {width} | {cell('forward')} | {cell('input')} | {cell('filter')} | {cell('xla')} | "
+              f"{med['xla'][1] / med['filter'][1]:.2f} |", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", type=int, nargs="+", default=[ModelConfig().width])
@@ -70,6 +110,7 @@ def main() -> None:
     ap.add_argument("--train-repeats", type=int, default=3)
     ap.add_argument("--compare-torch", action="store_true")
     ap.add_argument("--parity", action="store_true")
+    ap.add_argument("--kernels", action="store_true", help="also time one convolution layer and its gradients")
     ap.add_argument("--threads", default="auto", help="network threads of both backends (as the commands' --threads)")
     args = ap.parse_args()
     from nervecore.threads import set_threads
@@ -114,6 +155,8 @@ def main() -> None:
             tt = median(lambda: tm._train_step(inputs, targets), args.train_repeats)[0]
             row += f" {tp:>15.3f} {tt:>13.3f}"
         print(row, flush=True)
+    if args.kernels:
+        kernels(args.resolution, args.widths, max(args.repeats, 5))
     if args.parity:
         import tempfile
 
