@@ -148,6 +148,31 @@ def test_padding_changes_nothing():
     assert np.allclose(out.points.reshape(-1, 3)[flat], pnt, atol=1e-6)
 
 
+@pytest.mark.parametrize("volume", [False, True])
+def test_occupancy_rows_give_the_dense_losses(volume):
+    """The training batch decodes occupancy on M_o padded to r^3 / 2 rows (r^3 when M_o is
+    larger: a cloud filling the volume); its losses and gradients equal those of the dense
+    form (every cube, weight M_o)."""
+    shape = box_shape(1500, seed=5)  # a 2 x 1 x 1 box's surface
+    if volume:  # points throughout a unit cube: most of the grid is in M_o
+        cube = box_shape(10, seed=5, size=(1.0, 1.0, 1.0))
+        shape = Shape(np.random.default_rng(5).uniform(0, 1, (3000, 3)), cube.curves)
+    model = tiny(resolution=8)
+    x, t = model.prepare(shape)
+    batch = model._batch(x, t)
+    r3 = 8**3
+    m_o = int(x.mask_o.sum())
+    assert (m_o > r3 // 2) == volume
+    assert len(batch["idx_o"]) == (r3 if volume else r3 // 2) and batch["w_o"].sum() == m_o
+    dense = dict(batch, idx_o=np.arange(r3, dtype=np.int32), w_o=x.mask_o.reshape(-1).astype(np.float32),
+                 gt_occ=t.occupancy.reshape(-1).astype(np.float32))
+    loss = lambda p, b: network.losses(p, b, model.config)["loss"]  # noqa: E731
+    (la, ga), (lb, gb) = (jax.value_and_grad(loss)(model.params, b) for b in (batch, dense))
+    assert abs(float(la) - float(lb)) < 1e-6 * max(1.0, abs(float(lb)))
+    for name in ga:
+        assert np.allclose(ga[name], gb[name], atol=1e-6 * (1 + float(np.abs(gb[name]).max()))), name
+
+
 def test_clouds_in_one_bucket_reuse_the_compiled_functions():
     model = tiny(resolution=8, seed=5)
     a, b = box_shape(1100, seed=11), box_shape(1250, seed=12)  # both pad to 1280 points

@@ -201,13 +201,16 @@ class JaxModel(Model):
         """Padded arrays of one training shape (see :func:`nervecore_jax.network.losses`)."""
         r = inputs.resolution
         features, cube, inverse_count = _point_arrays(inputs)
-        # Occupancy is decoded on every cube with weight M_o: one compilation per (point bucket,
-        # M_e bucket) instead of per (point, M_o, M_e) bucket triple, for a small dense decoder.
-        idx_o = np.arange(r**3, dtype=np.int32)
-        w_o = np.asarray(inputs.mask_o, dtype=np.float32).reshape(-1)
-        cubes = training_cubes(inputs, targets)  # M_e: the GT occupied cubes
-        idx_e, lower_e, w_e = _cube_list(cubes.flat_e, cubes.lower_e, r)
-        occ = np.asarray(targets.occupancy, dtype=np.float32).reshape(-1)
+        cubes = training_cubes(inputs, targets)
+        # Occupancy is decoded on the M_o cubes padded to a fixed r^3 / 2 rows (weight 0 past
+        # them; all r^3 cubes when M_o is larger, which no training part of data/mix reached at
+        # 32^3): half the rows of a dense decoder without adding an M_o bucket to the
+        # compilation key (one compilation per (point bucket, M_e bucket) pair stays the rule).
+        size_o = r**3 // 2 if len(cubes.flat_o) <= r**3 // 2 else r**3
+        idx_o = _pad(cubes.flat_o.astype(np.int32), size_o, r**3)
+        w_o = _pad(np.ones(len(cubes.flat_o), np.float32), size_o, 0.0)
+        occ = _pad(np.asarray(cubes.gt_occ, dtype=np.float32), size_o, 0.0)
+        idx_e, lower_e, w_e = _cube_list(cubes.flat_e, cubes.lower_e, r)  # M_e: the GT occupied cubes
         return {
             "features": features,
             "cube": cube,
@@ -246,17 +249,19 @@ class JaxModel(Model):
         return 1 if self._mesh is None else int(self._mesh.devices.size)
 
     def _stack(self, batch: list, count: int):
-        """The samples' padded arrays stacked to (B, ...) at common buckets (the largest point
-        and M_e buckets of the batch), padded with weight-0 copies of the first sample to a
+        """The samples' padded arrays stacked to (B, ...) at common buckets (the largest point,
+        M_o and M_e sizes of the batch), padded with weight-0 copies of the first sample to a
         multiple of the device count; and the (B,) sample weights."""
         per = [self._batch(i, t) for i, t in batch]
         r3 = self.config.resolution**3
         nb = max(len(p["features"]) for p in per)
+        no = max(len(p["idx_o"]) for p in per)
         ne = max(len(p["idx_e"]) for p in per)
-        fill = {"features": 0.0, "cube": r3, "idx_e": r3, "lower_e": r3, "w_e": 0.0, "gt_ori": 0.0, "gt_pnt": 0.0}
+        fill = {"features": (0.0, nb), "cube": (r3, nb), "idx_o": (r3, no), "w_o": (0.0, no), "gt_occ": (0.0, no),
+                "idx_e": (r3, ne), "lower_e": (r3, ne), "w_e": (0.0, ne), "gt_ori": (0.0, ne), "gt_pnt": (0.0, ne)}
         for p in per:
-            for key, value in fill.items():
-                p[key] = _pad(p[key], nb if key in ("features", "cube") else ne, value)
+            for key, (value, size) in fill.items():
+                p[key] = _pad(p[key], size, value)
         d = self.num_devices
         rows = max(-(-len(per) // d) * d, self._rows)
         self._rows = rows
