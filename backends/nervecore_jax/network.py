@@ -65,9 +65,9 @@ def conv_weight_grad(g: jax.Array, dy: jax.Array) -> jax.Array:
     q ((n0 + 2) (n1 + 2) n2, 3 C_in); ``dy`` on the same rows (zero in the padding), d. The
     (a, b) offset then is a shift of the rows by o = (a (n1 + 2) + b) n2,
     ``dW[a, b] = sum_m q[m]^T d[m - o]``: the scan takes q in contiguous blocks of L rows (two
-    i slices) and, for each of the nine offsets, the matching window of d^T, a (C_out, L)
-    slice of a 32-wide array (cheaper to cut than a window of the 96-wide q). About 2x
-    faster than XLA's own filter gradient here (r = 32, width 32), 2.5x at r = 64."""
+    i slices) and, for each of the nine offsets, the matching (C_out, L) window of d^T
+    (cheaper to cut than a window of the 3 C_in-wide q). 1.8x faster than XLA's own filter
+    gradient at r = 32, width 32 (``benchmarks/jax_speed.py --kernels``)."""
     n0, n1, n2, c_in = g.shape
     c_out = dy.shape[-1]
     rows = 2 * (n1 + 2) * n2  # L
