@@ -17,8 +17,8 @@ from .outputs import NetworkOutputs, check_mask, outputs_to_grid
 from .registry import (BUILTIN_BACKENDS, ENTRY_POINT_GROUP, available_backends, backend_class, create_model,
                        default_weights_path, load_model)
 from .targets import PreparedSample, Targets, TrainingCubes, check_curves_input, prepare_targets, training_cubes
-from .weights import (MAX_WEIGHTS_BYTES, WEIGHTS_FORMAT, WEIGHTS_VERSION, check_weights, check_weights_file,
-                      init_weights, read_weights, weight_shapes, write_weights)
+from .weights import (MAX_WEIGHTS_BYTES, WEIGHTS_FORMAT, WEIGHTS_VERSION, average_weights, check_weights,
+                      check_weights_file, init_weights, read_weights, weight_shapes, write_weights)
 
 __all__ = [
     "ModelConfig",
@@ -39,6 +39,7 @@ __all__ = [
     "init_weights",
     "weight_shapes",
     "read_weights",
+    "average_weights",
     "check_weights_file",
     "check_weights",
     "write_weights",

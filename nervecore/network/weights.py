@@ -19,7 +19,7 @@ import numpy as np
 from .config import ModelConfig
 
 __all__ = ["weight_shapes", "init_weights", "check_weights", "write_weights", "check_weights_file",
-           "read_weights", "WEIGHTS_FORMAT", "WEIGHTS_VERSION", "MAX_WEIGHTS_BYTES"]
+           "read_weights", "average_weights", "WEIGHTS_FORMAT", "WEIGHTS_VERSION", "MAX_WEIGHTS_BYTES"]
 
 WEIGHTS_FORMAT = "nervecore.weights"
 WEIGHTS_VERSION = 1
@@ -200,3 +200,36 @@ def read_weights(path: str | os.PathLike) -> tuple:
     opt = {n[5:]: d[n] for n in d if n.startswith("adam.")}
     return config, check_weights(weights, config, str(path)), (opt or None), extra
 
+
+
+def average_weights(paths, out: str | os.PathLike) -> Path:
+    """Write the uniform average of several weights files of one architecture to ``out``.
+
+    Weight averages of one training run (its EMA snapshots) are a network of the same
+    architecture; their mean smooths the snapshot-to-snapshot noise of a run that has stopped
+    gaining. Every file must have the same config and weight names (else a ``ValueError``
+    naming the file); optimizer states are dropped. ``__extra__`` records the sources
+    (``average_of``: file name and ``steps_trained`` of each). ``out`` must not be one of the
+    inputs; it is written atomically.
+    """
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ValueError("average_weights: no weights files given")
+    out = Path(out)
+    if any(out.resolve() == p.resolve() for p in paths):
+        raise ValueError(f"average_weights: the output {out} is one of the inputs")
+    config, total, sources = None, None, []
+    for path in paths:
+        cfg, weights, _, extra = read_weights(path)
+        if config is None:
+            config, total = cfg, {n: w.astype(np.float64) for n, w in weights.items()}
+        else:
+            if cfg != config:
+                raise ValueError(f"{path}: its config differs from {paths[0]}'s; only one architecture can be averaged")
+            if set(weights) != set(total):
+                raise ValueError(f"{path}: its weight names differ from {paths[0]}'s")
+            for n, w in weights.items():
+                total[n] += w
+        sources.append({"file": path.name, "steps_trained": int(extra.get("steps_trained", 0))})
+    mean = {n: (w / len(paths)).astype(np.float32) for n, w in total.items()}
+    return write_weights(out, config, mean, extra={"average_of": sources})
