@@ -12,7 +12,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict, Iterable, Optional
 
 import numpy as np
 
@@ -202,7 +202,7 @@ def read_weights(path: str | os.PathLike) -> tuple:
 
 
 
-def average_weights(paths, out: str | os.PathLike) -> Path:
+def average_weights(paths: Iterable[str | os.PathLike], out: str | os.PathLike) -> Path:
     """Write the uniform average of several weights files of one architecture to ``out``.
 
     Weight averages of one training run (its EMA snapshots) are a network of the same
