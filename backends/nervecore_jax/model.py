@@ -203,8 +203,8 @@ class JaxModel(Model):
         features, cube, inverse_count = _point_arrays(inputs)
         cubes = training_cubes(inputs, targets)
         # Occupancy is decoded on the M_o cubes padded to a fixed r^3 / 2 rows (weight 0 past
-        # them; all r^3 cubes when M_o is larger, which no training part of data/mix reached at
-        # 32^3): half the rows of a dense decoder without adding an M_o bucket to the
+        # them; all r^3 cubes when M_o is larger, which none of 600 augmented parts of data/mix
+        # reached at 32^3, largest 15503): half the rows of a dense decoder without adding an M_o bucket to the
         # compilation key (one compilation per (point bucket, M_e bucket) pair stays the rule).
         size_o = r**3 // 2 if len(cubes.flat_o) <= r**3 // 2 else r**3
         idx_o = _pad(cubes.flat_o.astype(np.int32), size_o, r**3)
