@@ -144,13 +144,16 @@ def _point_arrays(inputs: NetworkInputs):
     return features, cube, np.asarray(inputs.inverse_count, dtype=np.float32)
 
 
+def _padded_cubes(flat: np.ndarray, size: int, r: int):
+    """A flat cube index list padded to ``size`` rows with index r^3, and its 1/0 weights."""
+    return _pad(flat.astype(np.int32), size, r**3), _pad(np.ones(len(flat), np.float32), size, 0.0)
+
+
 def _cube_list(flat: np.ndarray, lower: np.ndarray, r: int):
     """Padded cube indices, their lower neighbours and 1/0 weights of a flat index list."""
     size = cube_bucket(len(flat), r)
-    idx = _pad(flat.astype(np.int32), size, r**3)
-    lower = _pad(lower.astype(np.int32), size, r**3)
-    weight = _pad(np.ones(len(flat), np.float32), size, 0.0)
-    return idx, lower, weight
+    idx, weight = _padded_cubes(flat, size, r)
+    return idx, _pad(lower.astype(np.int32), size, r**3), weight
 
 
 # ---------------------------------------------------------------------- the model
@@ -207,8 +210,7 @@ class JaxModel(Model):
         # reached at 32^3, largest 15503): half the rows of a dense decoder without adding an M_o bucket to the
         # compilation key (one compilation per (point bucket, M_e bucket) pair stays the rule).
         size_o = r**3 // 2 if len(cubes.flat_o) <= r**3 // 2 else r**3
-        idx_o = _pad(cubes.flat_o.astype(np.int32), size_o, r**3)
-        w_o = _pad(np.ones(len(cubes.flat_o), np.float32), size_o, 0.0)
+        idx_o, w_o = _padded_cubes(cubes.flat_o, size_o, r)
         occ = _pad(np.asarray(cubes.gt_occ, dtype=np.float32), size_o, 0.0)
         idx_e, lower_e, w_e = _cube_list(cubes.flat_e, cubes.lower_e, r)  # M_e: the GT occupied cubes
         return {
