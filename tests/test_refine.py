@@ -84,9 +84,9 @@ def random_graphs(draw):
     return PWL(v, e)
 
 
-@given(random_graphs(), st.sampled_from([8, 32, 64]), st.booleans())
-def test_refine_never_raises_on_random_graphs(g, r, brep):
-    out = refine(g, r, brep=brep)
+@given(random_graphs(), st.sampled_from([8, 32, 64]), st.booleans(), st.booleans())
+def test_refine_never_raises_on_random_graphs(g, r, brep, hooks):
+    out = refine(g, r, brep=brep, hooks=hooks)
     assert isinstance(out, PWL)
     is_simple_and_compact(out)
     assert np.all(np.isfinite(out.vertices))
@@ -346,6 +346,37 @@ def test_adding_edges_to_a_simple_graph_matches_simple_edges():
         expected = simple_edges(np.concatenate([g.edges, new]))
         got = g.with_edges(new, n)
         assert got.dtype == expected.dtype and np.array_equal(got, expected)
+
+
+def test_the_reconnection_radius_is_the_resolutions_own():
+    # delta_r is 3 l at 32^3 (measured there) and the paper's 4 l elsewhere; an option wins.
+    from nervecore.refine import RESOLUTION_DEFAULTS, RefineOptions, defaults_for
+
+    assert RESOLUTION_DEFAULTS[32]["delta_r"] == 3.0 and DEFAULTS["delta_r"] == 4.0
+    assert RefineOptions.build(32).delta_r_len == pytest.approx(3.0 * 2.0 / 32)
+    assert RefineOptions.build(64).delta_r_len == pytest.approx(4.0 * 2.0 / 64)
+    assert RefineOptions.build(32, delta_r=4.0).delta_r_len == pytest.approx(4.0 * 2.0 / 32)
+    assert defaults_for(16) == DEFAULTS
+    # the public step follows the same rule: a straight gap of 3.5 l
+    for r, joined in ((32, False), (64, True)):
+        step = 2.0 / r
+        a = line_pts([0, 0, 0], [0.5, 0, 0], step)
+        b = line_pts([0.5 + 3.5 * step, 0, 0], [1.0, 0, 0], step)
+        g = graph((a, False), (b, False))
+        assert (reconnect(g, r).num_components == 1) is joined, r
+        assert reconnect(g, r, delta_r=4.0).num_components == 1
+        assert (refine(g, r).num_components == 1) is joined, r
+
+
+def test_hooks_are_trimmed_only_when_asked():
+    # A straight edge whose last vertex hooks off by a cube at 90 degrees: kept by default (a
+    # true end that turns), cut with hooks=True.
+    a = line_pts([0, 0, 0], [0.5, 0, 0])
+    hooked = np.concatenate([a, [a[-1] + [0, L, 0]]])
+    g = graph((hooked, False))
+    assert refine(g, R).num_vertices == len(hooked)
+    assert refine(g, R, hooks=True).num_vertices == len(hooked) - 1
+    assert trim_hooks(g, R).num_vertices == len(hooked) - 1  # the step on its own: hook_angle 60
 
 
 def test_refine_options_hold_lengths_in_grid_units():

@@ -1,5 +1,6 @@
 """The last refine step: components the repairs removed entirely are put back whole."""
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -32,20 +33,32 @@ def _union(*parts):
     return PWL(np.concatenate(vs), np.concatenate(es))
 
 
-def test_a_small_hole_survives_refinement():
-    # A long straight edge and, far from it, a small hole that the grid decoded as three cube
+@pytest.mark.parametrize("n_hole, options", [(2, {}), (3, {"hooks": True})])
+def test_a_small_hole_survives_refinement(n_hole, options):
+    # A long straight edge and, far from it, a small hole that the grid decoded as a few cube
     # points of an open arc (a gap in a ring one cube across): the repairs drop the short
-    # isolated path; the restore step puts it back as it was.
+    # isolated path (one edge: the spur rule; three vertices: a trimmed hook, then the spur
+    # rule); the restore step puts it back as it was.
     edge = _line([-0.8, -0.5, 0.0], [0.8, -0.5, 0.0], 26)
     ring_v, _ = _ring([0.0, 0.4, 0.0], 0.75 * L)
-    hole = (ring_v[:3], np.array([[0, 1], [1, 2]]))
+    hole = (ring_v[:n_hole], np.stack([np.arange(n_hole - 1), np.arange(1, n_hole)], axis=1))
     graph = _union(edge, hole)
-    without = refine(graph, R, restore=False)
+    without = refine(graph, R, restore=False, **options)
     assert np.min(np.linalg.norm(without.vertices - [0.0, 0.4, 0.0], axis=1)) > 2 * L  # the hole is gone
-    with_ = refine(graph, R)
+    with_ = refine(graph, R, **options)
     near_hole = np.linalg.norm(with_.vertices - [0.0, 0.4, 0.0], axis=1) < L
-    assert near_hole.sum() == 3 and with_.num_edges == without.num_edges + 2  # back whole, as it was
-    np.testing.assert_allclose(np.sort(with_.vertices[near_hole], axis=0), np.sort(ring_v[:3], axis=0))
+    assert near_hole.sum() == n_hole and with_.num_edges == without.num_edges + n_hole - 1  # back whole
+    np.testing.assert_allclose(np.sort(with_.vertices[near_hole], axis=0), np.sort(ring_v[:n_hole], axis=0))
+
+
+def test_single_edges_are_restored_only_from_two_vertices():
+    # restore_min_vertices (2 by default): a lone edge far from the rest comes back; at 3 it
+    # stays removed, as before 2026-12-15.
+    edge = _line([-0.8, -0.5, 0.0], [0.8, -0.5, 0.0], 26)
+    lone = (np.array([[0.0, 0.4, 0.0], [L, 0.4, 0.0]]), np.array([[0, 1]]))
+    graph = _union(edge, lone)
+    assert refine(graph, R).num_edges == 26
+    assert refine(graph, R, restore_min_vertices=3).num_edges == 25
 
 
 def test_reshaped_components_are_left_as_the_repairs_made_them():

@@ -14,13 +14,15 @@ from .cleanup import clean, collapse_small_cycles
 from .driver import refine, refine_graph
 from .gaps import bridge, close_ends, reconnect, trim_hooks
 from .graph import SimpleGraph
-from .options import DEFAULTS, RefineOptions
+from .options import DEFAULTS, RESOLUTION_DEFAULTS, RefineOptions, defaults_for
 from .prune import merge_multipaths, remove_spurs
 from .restore import restore_lost_components
 
 __all__ = [
     "DEFAULTS",
+    "RESOLUTION_DEFAULTS",
     "RefineOptions",
+    "defaults_for",
     "SimpleGraph",
     "refine",
     "refine_graph",

@@ -8,7 +8,8 @@ each a function of its own, in rounds until a round changes nothing:
    vertices;
 1. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
    become one vertex;
-2. :func:`trim_hooks`: a one-cube hook at a dangling end (a stray cube beside a gap) is cut,
+2. :func:`trim_hooks` (``hooks=True``; off by default since it cut more true curve ends than
+   it revealed gaps): a one-cube hook at a dangling end (a stray cube beside a gap) is cut,
    so the gap's real end is seen;
 3. :func:`reconnect`: the paper's step 1 - join two degree-1 vertices closer than
    ``delta_r`` whose tangents agree (``t1.t2 + t2.t3 > sqrt(2)``, supplement Fig. 10);
@@ -24,7 +25,8 @@ After the rounds, with ``brep=True`` the protruding paths still ending free are 
 (the paper's B-Rep option), up to ``protrusion_max`` vertices long. Last, with ``restore``
 (:func:`~nervecore.refine.restore.restore_lost_components`), components of the cleaned input
 that the repairs removed entirely are put back whole (small holes, short isolated curves). All distances are options in units of the cube edge
-``l = 2 / resolution`` (see :data:`DEFAULTS`), held in grid units by :class:`RefineOptions`.
+``l = 2 / resolution`` (see :data:`DEFAULTS`, and :data:`RESOLUTION_DEFAULTS` for the values one
+resolution measured differently), held in grid units by :class:`RefineOptions`.
 
 The steps pass a :class:`SimpleGraph` between them, built once by the clean-up, whose
 degrees, neighbour sums, walks and path summaries are cached on it (``graph``); each step is
@@ -74,9 +76,10 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
 
 def refine_graph(g: SimpleGraph, o: RefineOptions) -> SimpleGraph:
     """The rounds of repairs of :func:`refine` on a clean graph ``g`` with options ``o``."""
-    steps = [
-        lambda g: collapse_cycles(g, o.cycle_radius_len),
-        lambda g: trim_end_hooks(g, o.hook_angle),
+    steps = [lambda g: collapse_cycles(g, o.cycle_radius_len)]
+    if o.hooks:
+        steps.append(lambda g: trim_end_hooks(g, o.hook_angle))
+    steps += [
         lambda g: reconnect_ends(g, o.delta_r_len, o.consistency, o.tangent_steps),
         lambda g: remove_protrusions(g, o.n_p, brep=False, isolated=False),
         lambda g: bridge_ends(g, o.delta_r_len, o.bridge_tol_len, o.tangent_steps),

@@ -3,13 +3,13 @@ T-junctions bridged, and the B-Rep closure of the ends left."""
 
 from __future__ import annotations
 
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
 from ..grid import PWL, cube_size
 from .graph import SimpleGraph, public_result, row_norms
-from .options import DEFAULTS
+from .options import DEFAULTS, defaults_for
 
 __all__ = [
     "trim_hooks",
@@ -106,14 +106,16 @@ def reconnect_ends(g: SimpleGraph, reach: float, consistency: float, tangent_ste
 def reconnect(
     pwl: PWL,
     resolution: int,
-    delta_r: float = DEFAULTS["delta_r"],
+    delta_r: Optional[float] = None,
     consistency: float = DEFAULTS["consistency"],
     tangent_steps: int = DEFAULTS["tangent_steps"],
 ) -> PWL:
     """Paper step 1: join degree-1 vertices p1, p2 with |p1 p2| < delta_r l and
     t1.t2 + t2.t3 > consistency, where t1 / t3 are the curve tangents at p1 / p2 and t2 the
-    unit vector p1 -> p2. Pairs are taken best-consistency first, each vertex at most once."""
+    unit vector p1 -> p2. Pairs are taken best-consistency first, each vertex at most once.
+    ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`)."""
     g = SimpleGraph.from_pwl(pwl)
+    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
     return public_result(pwl, g, reconnect_ends(g, delta_r * cube_size(resolution), consistency, tangent_steps))
 
 
@@ -194,7 +196,7 @@ def bridge_ends(g: SimpleGraph, reach: float, tol: float, tangent_steps: int) ->
 def bridge(
     pwl: PWL,
     resolution: int,
-    delta_r: float = DEFAULTS["delta_r"],
+    delta_r: Optional[float] = None,
     bridge_tol: float = DEFAULTS["bridge_tol"],
     tangent_steps: int = DEFAULTS["tangent_steps"],
 ) -> PWL:
@@ -205,8 +207,11 @@ def bridge(
       new vertex at the meeting point.
     - T-junction: a dangling end whose ray passes within ``bridge_tol * l`` of a vertex at
       most ``delta_r * l`` ahead (not on its own tail) is joined to the nearest such vertex.
+
+    ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`).
     """
     l = cube_size(resolution)
+    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
     g = SimpleGraph.from_pwl(pwl)
     return public_result(pwl, g, bridge_ends(g, delta_r * l, bridge_tol * l, tangent_steps))
 
@@ -297,7 +302,7 @@ def close_free_ends(g: SimpleGraph, reach: float, tangent_steps: int, consistenc
 def close_ends(
     pwl: PWL,
     resolution: int,
-    delta_r: float = DEFAULTS["delta_r"],
+    delta_r: Optional[float] = None,
     tangent_steps: int = DEFAULTS["tangent_steps"],
     consistency: float = DEFAULTS["consistency"],
     bridge_tol: float = DEFAULTS["bridge_tol"],
@@ -311,8 +316,10 @@ def close_ends(
     over is joined to the nearest vertex within ``delta_r * l`` not back along its own curve
     (within 120 degrees of its tangent, off its own tail), or up to ``2 delta_r * l`` straight
     ahead (within ``bridge_tol * l`` of its tangent ray). Ends with nothing near are left to the removal step.
+    ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`).
     """
     g = SimpleGraph.from_pwl(pwl)
+    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
     out = close_free_ends(g, delta_r * cube_size(resolution), tangent_steps, consistency,
                           bridge_tol * cube_size(resolution))
     return public_result(pwl, g, out)

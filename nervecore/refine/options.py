@@ -10,11 +10,12 @@ import numpy as np
 
 from ..grid import cube_size
 
-__all__ = ["DEFAULTS", "RefineOptions"]
+__all__ = ["DEFAULTS", "RESOLUTION_DEFAULTS", "RefineOptions", "defaults_for"]
 
 #: Default options of :func:`refine` (distances in units of l).
 DEFAULTS: Dict[str, float] = {
-    "delta_r": 4.0,  # reconnection radius (paper: 4l, supplement Tab. 5)
+    # Reconnection radius (paper: 4l, supplement Tab. 5). 3l at 32^3 (RESOLUTION_DEFAULTS).
+    "delta_r": 4.0,
     "consistency": float(np.sqrt(2.0)),  # t1.t2 + t2.t3 threshold (paper, fixed)
     # Protruding paths with fewer vertices are removed (paper: 5). 3, chosen on the held-out
     # synthetic split with the packaged model of 2026-12-15 (epoch 5; 330 parts): parametric CD
@@ -48,8 +49,14 @@ DEFAULTS: Dict[str, float] = {
     "bridge_tol": 1.0,
     # Coincident vertices: closer than this fraction of l (float noise, repeated points).
     "merge_tol": 1e-6,
-    # A dangling end whose last edge turns by more than this is a stray cube, not a curve end
-    # (a one-cube spur leaves at ~90 degrees; 60 keeps clear of the 45-degree corner test).
+    # hooks True: trim_hooks runs in the rounds - a dangling end whose last edge turns by more
+    # than `hook_angle` is taken for a stray cube, not a curve end, and cut (a one-cube spur
+    # leaves at ~90 degrees; 60 keeps clear of the 45-degree corner test), so a gap's real end
+    # is seen. Off since 2026-12-15 (session 12): on network grids of the held-out split it cut
+    # more true curve ends than it revealed gaps (the trimmed graph's CD to the GT rose on 103
+    # of 183 parts where it acted, fell on 17); with the two changes below, parametric CD over
+    # the split's six rows 0.01033 -> 0.00976 (benchmarks/refine_sweep.py, README).
+    "hooks": False,
     "hook_angle": 60.0,
     # Small cycles: vertices within a ball of radius sqrt(3) l (one 2x2x2 block of cubes).
     "cycle_radius": float(np.sqrt(3.0)),
@@ -60,13 +67,31 @@ DEFAULTS: Dict[str, float] = {
     # vertices that the repairs removed entirely (no vertex left within `restore_near` l) is
     # put back whole: small holes and short isolated curves. Chosen on the held-out synthetic
     # split with the packaged model (330 parts, 32768 points, brep on): parametric CD
-    # 0.0119 -> 0.0107, median 0.0028 -> 0.0023, HD 0.212 -> 0.202, F1 0.582 -> 0.583. Two
-    # vertices gave CD 0.0102 but single-edge pieces that come and go with the sampling
-    # density (tests/test_big_clouds.py); restore False: the paper's graph.
+    # 0.0119 -> 0.0107, median 0.0028 -> 0.0023, HD 0.212 -> 0.202, F1 0.582 -> 0.583 (with
+    # 3 vertices at the time); restore False: the paper's graph.
     "restore": True,
     "restore_near": 1.5,
-    "restore_min_vertices": 3,
+    # 2 since 2026-12-15 (session 12; was 3): single-edge components come back too. Under sparse
+    # or noisy input the network's true curves break into such pieces; with `hooks` off and
+    # delta_r 3l at 32^3, the split's parametric CD falls on all six rows (4096 points
+    # 0.01049 -> 0.00971, noise l/2 0.01797 -> 0.01648, 32768 points 0.00697 -> 0.00696) with
+    # HD and curve F1 level. (With the older models and without the other two changes, 2 had
+    # made a big cloud's curves differ from its subsample's; tests/test_big_clouds.py.)
+    "restore_min_vertices": 2,
 }
+
+#: Where one resolution's measured best differs from :data:`DEFAULTS` (same units). At 32^3
+#: (the default model's) delta_r is 3l: on the held-out split with the packaged model, the
+#: 4l reach joined the gaps of dashed spurious lines (fillet seams, sheet faces) into long
+#: curves; 3l (with restore_min_vertices 2 and hooks off) lowers HD on five of six rows
+#: (32768 points 0.162 -> 0.161, 16384 0.165 -> 0.161). At 64^3 the 4l reach stays: 3l lost
+#: curve F1 there (4096 points 0.329 -> 0.302, noise l/2 0.377 -> 0.354; 110 split parts).
+RESOLUTION_DEFAULTS: Dict[int, Dict[str, float]] = {32: {"delta_r": 3.0}}
+
+
+def defaults_for(resolution: int) -> Dict[str, float]:
+    """:data:`DEFAULTS` with the ``resolution``'s own values (:data:`RESOLUTION_DEFAULTS`)."""
+    return {**DEFAULTS, **RESOLUTION_DEFAULTS.get(int(resolution), {})}
 
 
 @dataclass(frozen=True)
@@ -77,6 +102,7 @@ class RefineOptions:
     resolution: int
     merge_tol_len: float
     cycle_radius_len: float
+    hooks: bool
     hook_angle: float
     delta_r_len: float
     consistency: float
@@ -98,12 +124,13 @@ class RefineOptions:
         unknown = set(overrides) - set(DEFAULTS)
         if unknown:
             raise ValueError(f"unknown refine option(s): {sorted(unknown)}; known: {sorted(DEFAULTS)}")
-        o = {**DEFAULTS, **overrides}
+        o = {**defaults_for(resolution), **overrides}
         l = cube_size(resolution)
         return cls(
             resolution=int(resolution),
             merge_tol_len=o["merge_tol"] * l,
             cycle_radius_len=o["cycle_radius"] * l,
+            hooks=bool(o["hooks"]),
             hook_angle=o["hook_angle"],
             delta_r_len=o["delta_r"] * l,
             consistency=o["consistency"],
