@@ -11,7 +11,7 @@ CD mean / median and worst part, HD, curve-instance F1, parts above param CD 0.0
 ``param CD - PWL CD`` (below zero: the end product is closer to the GT than the raw PWL).
 
     python benchmarks/refine_sweep.py --data data/val330 --cache /tmp/grids \\
-        --variants default nohook:hook_angle=180 nobridge:bridge_tol=0 np2:n_p=2 \\
+        --variants default old:delta_r=4,hooks=True,restore_min_vertices=3 np2:n_p=2 \\
         --rows 32768 4096 noise0.5
 """
 
