@@ -67,3 +67,27 @@ def test_extract_resolution_picks_the_packaged_file(tmp_path, capsys):
     assert main(["extract", str(src), "-o", str(tmp_path / "b.json"), "--resolution", "48", "-q"]) == 2
     err = capsys.readouterr().err
     assert "no packaged model at that resolution" in err and "32, 64" in err
+
+
+@pytest.mark.skipif(not default_weights_path(64).is_file(), reason="no packaged 64^3 weights")
+def test_a_sparse_cloud_on_the_64_cube_model_is_warned_about(tmp_path, capsys):
+    """Below SPARSE_BELOW[64] points the 32^3 default scored better on the held-out split: the
+    64^3 model still runs (exit 0, the file written) but says so; -q silences it, and the
+    default model or a dense cloud gets no such warning."""
+    from nervecore.cli import main
+    from nervecore.commands.extract import SPARSE_BELOW
+
+    pts = plate_with_hole(n_points=SPARSE_BELOW[64] + 4096, seed=3).points
+    sparse, dense = tmp_path / "sparse.npy", tmp_path / "dense.npy"
+    np.save(sparse, pts[:4096])
+    np.save(dense, pts)
+    capsys.readouterr()
+    assert main(["extract", str(sparse), "-o", str(tmp_path / "a.json"), "--resolution", "64"]) == 0
+    err = capsys.readouterr().err
+    assert (tmp_path / "a.json").is_file()
+    assert "4096 points is sparse for a 64^3 model" in err and "--resolution 32" in err
+    for argv in (["--resolution", "64", "-q"], []):
+        assert main(["extract", str(sparse), "-o", str(tmp_path / "b.json"), "--force", *argv]) == 0
+        assert "is sparse for" not in capsys.readouterr().err
+    assert main(["extract", str(dense), "-o", str(tmp_path / "c.json"), "--resolution", "64"]) == 0
+    assert "is sparse for" not in capsys.readouterr().err

@@ -336,6 +336,11 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
     side = check_scale(points, resolution=model.resolution, name=str(job.input))
     if opt.verbosity > 0 and report is not None:
         report(_policy_line(job.input, points, model.config))
+    sparse = SPARSE_BELOW.get(model.resolution)
+    if sparse and len(points) < sparse and opt.verbosity >= 0 and report is not None:
+        report(f"nervecore extract: warning: {job.input}: {len(points)} points is sparse for a "
+               f"{model.resolution}^3 model (below {sparse} points the 32^3 default scored better on "
+               "the held-out split); consider --resolution 32")
     t1 = time.perf_counter()
     try:
         result = extract(points, model=model, tta=opt.tta)
@@ -362,6 +367,13 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
     if not result.curves and opt.verbosity >= 0 and report is not None:
         report(f"nervecore extract: warning: {job.input}: no curves found")
     return f"{job.input}: {len(points)} points -> {len(result.curves)} curves ({summary})"
+
+
+#: Point counts below which a resolution's packaged model is the wrong choice. The 64^3 file on
+#: the held-out split (330 parts, 2026-12-15): at 4096 points param CD 0.0126 / F1 0.32 against
+#: the 32^3 file's 0.0097 / 0.54, at 8192 HD 0.183 / F1 0.55 against 0.175 / 0.62, from 16384
+#: points better on every figure (a 64^3 grid needs about a point per surface cube).
+SPARSE_BELOW: Dict[int, int] = {64: 16384}
 
 
 def _policy_line(name: Path, points, config) -> str:
