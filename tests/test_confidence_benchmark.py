@@ -1,8 +1,5 @@
 """The helpers of benchmarks/confidence.py (per-path confidence vs spurious paths)."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -10,15 +7,13 @@ import nervecore
 from nervecore.metrics import resample_curves
 from nervecore.grid import to_pwl
 
+from .benchmark_module import load_benchmark
+
 R = 16
 
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "confidence.py"
-    spec = importlib.util.spec_from_file_location("confidence_bench", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("confidence")
 
 
 def _grid_with_branch():

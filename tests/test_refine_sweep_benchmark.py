@@ -1,7 +1,5 @@
 """The helpers of benchmarks/refine_sweep.py (post-processing variants on cached grids)."""
 
-import importlib.util
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -9,13 +7,11 @@ import pytest
 
 import nervecore
 
+from .benchmark_module import load_benchmark
+
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "refine_sweep.py"
-    spec = importlib.util.spec_from_file_location("refine_sweep_bench", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("refine_sweep")
 
 
 def test_variants_split_refine_and_fit_options():
