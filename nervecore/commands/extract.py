@@ -339,8 +339,8 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
     sparse = SPARSE_BELOW.get(model.resolution)
     if sparse and len(points) < sparse and opt.verbosity >= 0 and report is not None:
         report(f"nervecore extract: warning: {job.input}: {len(points)} points is sparse for a "
-               f"{model.resolution}^3 model (below {sparse} points the 32^3 default scored better on "
-               "the held-out split); consider --resolution 32")
+               f"{model.resolution}^3 model (below {sparse} points the 32^3 default had the better HD and "
+               "curve F1 on the held-out split); consider --resolution 32")
     t1 = time.perf_counter()
     try:
         result = extract(points, model=model, tta=opt.tta)
