@@ -26,9 +26,12 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 import nervecore
-from nervecore.data import load_sample
 from nervecore.evaluation import evaluate_shape, perturb
 from nervecore.grid import NerveGrid
+from nervecore.network import default_weights_path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from synthetic_split import load  # noqa: E402
 
 
 def parse_variant(spec: str) -> Tuple[str, dict, dict]:
@@ -90,15 +93,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     variants = [parse_variant(v) for v in args.variants]
     model = nervecore.load_model("torch", weights=args.weights)
-    wpath = Path(args.weights) if args.weights else Path(nervecore.__file__).parent / "weights" / "default-r32.npz"
+    wpath = Path(args.weights) if args.weights else default_weights_path(32)
     tag = hashlib.sha1(wpath.read_bytes()).hexdigest()[:10]
     cache = Path(args.cache) if args.cache else None
     if cache:
         cache.mkdir(parents=True, exist_ok=True)
-    files = sorted(Path(args.data).glob("*.npz"))[: args.limit]  # synthetic_split.py's order and seeds
-    if not files:
-        raise SystemExit(f"refine_sweep: no .npz shapes in {args.data}")
-    shapes = [load_sample(f) for f in files]
+    shapes = load(Path(args.data), args.limit)  # synthetic_split.py's shapes, in its order (the same seeds)
     print(f"# post-processing variants on {len(shapes)} shapes of {args.data}, weights {wpath.name} ({tag})")
     for row in args.rows:
         items = cached_grids(model, tag, shapes, row, cache)

@@ -37,6 +37,11 @@ def greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> List
     return out
 
 
+def _delta_r(resolution: int, delta_r: Optional[float]) -> float:
+    """``delta_r``, or the resolution's default when None (:func:`~nervecore.refine.options.defaults_for`)."""
+    return defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
+
+
 # ---------------------------------------------------------------------- hooks
 def trim_end_hooks(g: SimpleGraph, hook_angle: float) -> SimpleGraph:
     """:func:`trim_hooks` on a simple graph; ``g`` itself when no hook is found."""
@@ -115,7 +120,7 @@ def reconnect(
     unit vector p1 -> p2. Pairs are taken best-consistency first, each vertex at most once.
     ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`)."""
     g = SimpleGraph.from_pwl(pwl)
-    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
+    delta_r = _delta_r(resolution, delta_r)
     return public_result(pwl, g, reconnect_ends(g, delta_r * cube_size(resolution), consistency, tangent_steps))
 
 
@@ -211,7 +216,7 @@ def bridge(
     ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`).
     """
     l = cube_size(resolution)
-    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
+    delta_r = _delta_r(resolution, delta_r)
     g = SimpleGraph.from_pwl(pwl)
     return public_result(pwl, g, bridge_ends(g, delta_r * l, bridge_tol * l, tangent_steps))
 
@@ -319,7 +324,7 @@ def close_ends(
     ``delta_r`` None: the resolution's default (:func:`~nervecore.refine.options.defaults_for`).
     """
     g = SimpleGraph.from_pwl(pwl)
-    delta_r = defaults_for(resolution)["delta_r"] if delta_r is None else delta_r
+    delta_r = _delta_r(resolution, delta_r)
     out = close_free_ends(g, delta_r * cube_size(resolution), tangent_steps, consistency,
                           bridge_tol * cube_size(resolution))
     return public_result(pwl, g, out)
