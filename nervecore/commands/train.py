@@ -53,7 +53,8 @@ _EPILOG = """examples:
       --checkpoint-every 500 --device cuda --val none                          # one stretch on a GPU"""
 
 # Architecture flags: None means "the default" (or, with --resume, "as in the checkpoint").
-_ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate", "input_voxel")
+_ARCH = ("resolution", "width", "k", "separate_encoders", "input_features", "learning_rate", "input_voxel",
+         "crease_features")
 # Options a run started with --init may set differently from the weights it starts from. The
 # resolution is free: the inputs are in cube units and every layer acts per point or per cube
 # neighbourhood, so 32^3 weights are a start for a 64^3 model (the same layers on finer cubes).
@@ -78,6 +79,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--input-voxel", dest="input_voxel", type=float, default=None, metavar="CUBES",
                    help="input policy: thin every cloud to one point per voxel of this many cube edges "
                         "(default 0.25; 0 = every point)")
+    p.add_argument("--crease-features", dest="crease_features", action="store_const", const=True, default=None,
+                   help="feed each neighbour's surface variation within l/2 and l as two more input channels "
+                        "(with --init from weights without them: zero-initialised, the same outputs at the start)")
     p.add_argument("--lr", dest="learning_rate", type=float, default=None, help="Adam learning rate (default 5e-4)")
     p.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the shuffling (default 0)")
     p.add_argument("--val", default=None,
@@ -617,7 +621,8 @@ def _check_device(args) -> None:
 def _init_model(args, arch: dict):
     """A new run's model from ``--init`` weights: their architecture (flags must agree; a
     larger ``--width`` widens the weights, :mod:`nervecore.network.widen`), the given learning
-    rate, a fresh optimizer and counters."""
+    rate, a fresh optimizer and counters; ``--crease-features`` adds zero-initialised input
+    channels to weights without them."""
     import dataclasses
 
     from nervecore.cli import UsageError
@@ -628,6 +633,10 @@ def _init_model(args, arch: dict):
         from nervecore.network.widen import widen_weights
 
         config, weights = widen_weights(weights, config, arch["width"], seed=args.seed)
+    if arch.get("crease_features") and not config.crease_features:
+        from nervecore.network.widen import add_crease_inputs
+
+        config, weights = add_crease_inputs(weights, config)
     clash = {k: (v, getattr(config, k)) for k, v in arch.items() if k not in _INIT_FREE and getattr(config, k) != v}
     if clash:
         what = ", ".join(f"{k}={v} (--init weights: {c})" for k, (v, c) in clash.items())

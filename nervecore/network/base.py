@@ -209,7 +209,8 @@ class Model(Training):
         local = np.zeros((r, r, r, 3))
         for matrix in signed_permutations()[:k]:
             mask_k = apply_to_cubes(inputs.mask_o, matrix)
-            inputs_k = _inputs_from_neighbours(inputs.points @ matrix.T, nn, self.config, inputs.transform, mask_k)
+            inputs_k = _inputs_from_neighbours(inputs.points @ matrix.T, nn, self.config, inputs.transform, mask_k,
+                                               inputs.variation)
             out = self._forward(inputs_k, mask_e=mask_k)
             o, f, p = apply_to_grid_arrays(np.asarray(out.occupancy_prob, dtype=np.float64).reshape(r, r, r),
                                            np.asarray(out.orientation_prob, dtype=np.float64).reshape(r, r, r, 3),

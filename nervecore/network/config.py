@@ -10,7 +10,14 @@ import numpy as np
 
 from ..input_policy import DEFAULT_VOXEL
 
-__all__ = ["ModelConfig", "CONFIG_LIMITS"]
+__all__ = ["ModelConfig", "CONFIG_LIMITS", "CREASE_RADII", "CREASE_SCALE"]
+
+#: Radii, in cube edges, of the surface variation channels (``ModelConfig.crease_features``).
+CREASE_RADII = (0.5, 1.0)
+#: The channels are the variation (0 on a plane, at most 1/3) times this, about the size of the
+#: coordinate channels (creases read 0.5-1, small blends 0.1-0.2), so Adam moves their weights'
+#: effect as fast as the others'.
+CREASE_SCALE = 10.0
 
 #: Upper bounds of the integer options of :class:`ModelConfig` (memory grows as resolution^3 x width).
 CONFIG_LIMITS = {"resolution": 256, "width": 1024, "k": 64, "point_layers": 32, "conv_layers": 32,
@@ -29,6 +36,9 @@ class ModelConfig:
     ``separate_encoders`` gives each decoder its own encoder, as the authors' three networks.
     ``input_voxel``: the input policy (:mod:`nervecore.input_policy`): every cloud, in training
     and use, is thinned to one point per voxel of ``input_voxel`` cube edges (0 = off).
+    ``crease_features``: two more channels per neighbour, the neighbour's surface variation
+    within l/2 and within l in the thinned cloud (:mod:`nervecore.network.variation`, times
+    :data:`CREASE_SCALE`): the classical crease indicator, which tells small-radius blends from creases.
     """
 
     resolution: int = 32
@@ -44,6 +54,7 @@ class ModelConfig:
     threshold: float = 0.5
     extent: float = 0.9
     input_voxel: float = DEFAULT_VOXEL
+    crease_features: bool = False
 
     def __post_init__(self) -> None:
         for name in ("resolution", "width", "k", "point_layers", "conv_layers", "decoder_layers"):
@@ -72,10 +83,13 @@ class ModelConfig:
                 raise ValueError(f"model config: {name} must be finite and {'positive' if name == 'learning_rate' else '>= 0'}, got {v!r}")
             object.__setattr__(self, name, v)
         object.__setattr__(self, "separate_encoders", bool(self.separate_encoders))
+        if self.crease_features not in (True, False):  # bools, numpy bools, 0 and 1
+            raise ValueError(f"model config: crease_features must be true or false, got {self.crease_features!r}")
+        object.__setattr__(self, "crease_features", bool(self.crease_features))
 
     @property
     def in_features(self) -> int:
-        return 6 if self.input_features == "both" else 3
+        return (6 if self.input_features == "both" else 3) + (len(CREASE_RADII) if self.crease_features else 0)
 
     @property
     def num_encoders(self) -> int:

@@ -13,9 +13,10 @@ from ..grid import Normalization, cube_index, normalization_for
 from ..input_policy import voxel_representatives
 from ..metrics import dilate_faces
 from ..threads import knn_workers
-from .config import ModelConfig
+from .config import CREASE_RADII, CREASE_SCALE, ModelConfig
+from .variation import cloud_variation
 
-__all__ = ["NetworkInputs", "check_points", "prepare_inputs", "lower_neighbours"]
+__all__ = ["NetworkInputs", "check_points", "prepare_inputs", "lower_neighbours", "crease_channels"]
 
 
 @dataclass(frozen=True)
@@ -26,7 +27,9 @@ class NetworkInputs:
     ``cube`` (N,) int64 C-order flat cube index of each point (for mean pooling);
     ``inverse_count`` (r^3,) float32: 1 / points in the cube, 0 for empty cubes, so
     mean pooling is a scatter-add times this; ``mask_o`` (r, r, r) bool, M_o;
-    ``points`` (N, 3) float64 grid-frame points; ``transform`` the input -> grid map.
+    ``points`` (N, 3) float64 grid-frame points; ``transform`` the input -> grid map;
+    ``variation`` (N, 2) float32 surface variation of each point within l/2 and l (times
+    ``CREASE_SCALE``) when the config has ``crease_features``, else None (kept so symmetric copies reuse it).
     """
 
     resolution: int
@@ -36,6 +39,7 @@ class NetworkInputs:
     mask_o: np.ndarray
     points: np.ndarray
     transform: Normalization
+    variation: Optional[np.ndarray] = None
 
     @property
     def num_points(self) -> int:
@@ -84,7 +88,18 @@ def _prepare(points, config: ModelConfig, transform: Optional[Normalization] = N
     if config.input_voxel > 0:
         g = g[voxel_representatives(g, config.input_voxel * 2.0 / r)]
     nn = _neighbour_indices(g, config.k)
-    return _inputs_from_neighbours(g, nn, config, transform), nn
+    variation = crease_channels(g, config)
+    return _inputs_from_neighbours(g, nn, config, transform, variation=variation), nn
+
+
+def crease_channels(g: np.ndarray, config: ModelConfig) -> Optional[np.ndarray]:
+    """(N, 2) float32 surface variation of grid-frame points ``g`` (N, 3) within
+    :data:`CREASE_RADII` cube edges times :data:`CREASE_SCALE`, or None when
+    ``config.crease_features`` is off."""
+    if not config.crease_features:
+        return None
+    cube = 2.0 / config.resolution
+    return CREASE_SCALE * cloud_variation(g, [f * cube for f in CREASE_RADII])
 
 
 # Points per block of the kNN queries and of the feature construction: big clouds are processed
@@ -119,14 +134,19 @@ def _neighbour_indices(g: np.ndarray, k: int) -> np.ndarray:
 
 
 def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, transform: Normalization,
-                            mask_o: Optional[np.ndarray] = None) -> NetworkInputs:
+                            mask_o: Optional[np.ndarray] = None, variation: Optional[np.ndarray] = None) -> NetworkInputs:
     """The network inputs of grid-frame points ``g`` (N, 3) with neighbour indices ``nn`` (N, k);
-    ``mask_o`` None = M_o of ``g``. (Neighbour indices survive isometries, so symmetric copies of
-    a cloud reuse them: see :meth:`Model.predict`.) Built block by block of points, in float32:
-    (neighbour - point) * r, then (neighbour - centre of the point's cube) * r."""
+    ``mask_o`` None = M_o of ``g``; ``variation`` the :func:`crease_channels` of ``g`` (computed
+    here when the config wants them and none are given). (Neighbour indices and variations
+    survive isometries, so symmetric copies of a cloud reuse them: see :meth:`Model.predict`.)
+    Built block by block of points, in float32: (neighbour - point) * r, then (neighbour -
+    centre of the point's cube) * r, then the neighbour's crease channels."""
     r = config.resolution
     n, k = nn.shape
     both = config.input_features == "both"
+    if config.crease_features and variation is None:
+        variation = crease_channels(g, config)
+    variation = variation if config.crease_features else None
     g32 = g.astype(np.float32)
     idx = cube_index(g, r)
     flat = (idx[:, 0] * r + idx[:, 1]) * r + idx[:, 2]
@@ -134,13 +154,17 @@ def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, 
     del idx
     scale = np.float32(r)
     source = np.concatenate([g32, g32], axis=1) if both else g32  # what each neighbour contributes
+    coords = source.shape[1]
+    if variation is not None:
+        source = np.concatenate([source, np.asarray(variation, dtype=np.float32)], axis=1)
     features = np.empty((n, k, source.shape[1]), dtype=np.float32)
     for b0 in range(0, n, _BLOCK):
         b1 = min(n, b0 + _BLOCK)
         out = features[b0:b1]
-        np.take(source, nn[b0:b1], axis=0, out=out)  # (B, k, F) neighbour coordinates
-        out -= np.concatenate([g32[b0:b1], centres[b0:b1]], axis=1)[:, None, :] if both else g32[b0:b1, None, :]
-        out *= scale
+        np.take(source, nn[b0:b1], axis=0, out=out)  # (B, k, F) neighbour coordinates (and channels)
+        xyz = out[..., :coords]
+        xyz -= np.concatenate([g32[b0:b1], centres[b0:b1]], axis=1)[:, None, :] if both else g32[b0:b1, None, :]
+        xyz *= scale
     counts = np.bincount(flat, minlength=r**3).astype(np.float32)
     inv = np.divide(1.0, counts, out=np.zeros_like(counts), where=counts > 0)
     return NetworkInputs(
@@ -151,6 +175,7 @@ def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, 
         mask_o=dilate_faces((counts > 0).reshape(r, r, r)) if mask_o is None else np.asarray(mask_o, dtype=bool),
         points=g,
         transform=transform,
+        variation=variation,
     )
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from .config import ModelConfig
 from .weights import check_weights
 
-__all__ = ["widen_weights"]
+__all__ = ["widen_weights", "add_crease_inputs"]
 
 
 def _mapping(c: int, wide: int, rng: np.random.Generator) -> Tuple[np.ndarray, np.ndarray]:
@@ -100,3 +100,20 @@ def widen_weights(weights: Dict[str, np.ndarray], config: ModelConfig, width: in
             prev_in = [m]
     wide = dataclasses.replace(config, width=int(width))
     return wide, check_weights(out, wide, "widen_weights")
+
+
+def add_crease_inputs(weights: Dict[str, np.ndarray], config: ModelConfig) -> Tuple[ModelConfig, Dict[str, np.ndarray]]:
+    """``weights`` of a model without ``crease_features`` given the crease channels as extra
+    inputs -> (config, weights). The first point layer of every encoder gets zero rows for the
+    new channels (they come last in each neighbour's row), so the model computes exactly what
+    it did until training moves those rows; a fine-tune then learns what the channels add."""
+    if config.crease_features:
+        raise ValueError("add_crease_inputs: the model already has crease_features")
+    weights = check_weights(weights, config, "add_crease_inputs")
+    wide = dataclasses.replace(config, crease_features=True)
+    extra = wide.in_features - config.in_features
+    out = dict(weights)
+    for e in range(config.num_encoders):
+        w = weights[f"encoder{e}.point0.weight"]
+        out[f"encoder{e}.point0.weight"] = np.concatenate([w, np.zeros((extra, w.shape[1]), w.dtype)], axis=0)
+    return wide, check_weights(out, wide, "add_crease_inputs")

@@ -1,0 +1,90 @@
+"""Surface variation of a point cloud: the classical crease indicator, as an input channel.
+
+The surface variation of the points within a ball is ``l0 / (l0 + l1 + l2)`` for the
+eigenvalues ``l0 <= l1 <= l2`` of their covariance (Pauly et al. 2002): 0 on a plane, about
+0.03-0.1 across a crease, at most 1/3. Within l/2 it tells a small-radius blend (flat at that
+scale) from a true crease, which the network's 8-neighbour patches did not
+(``benchmarks/crease_indicators.py``: spurious curves median 0.008, true ones 0.065). It
+depends only on the point set, so it survives every isometry (test-time symmetric copies
+reuse it) and, after the input policy's thinning, hardly on the sampling density.
+
+Two forms of one concept: :func:`surface_variation` (a ball query per point, the plain
+reference, any query points) and :func:`cloud_variation` (every point of the cloud at several
+radii at once, from one pair query and sums per point; the fast path the network inputs use,
+tested against the reference).
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["surface_variation", "cloud_variation"]
+
+
+def _variation_of_moments(n: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
+    """(m,) l0 / trace of the covariance from the count (m,), sum (m, 3) and sum of outer
+    products (m, 3, 3) of the ball's points (relative to any fixed origin per row); 0 where the
+    trace is 0 (a single point)."""
+    mean = s1 / n[:, None]
+    cov = s2 / n[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    ev = np.linalg.eigvalsh(cov)
+    trace = ev.sum(axis=1)
+    return np.where(trace > 1e-30, np.clip(ev[:, 0], 0.0, None) / np.maximum(trace, 1e-30), 0.0)
+
+
+def surface_variation(cloud: np.ndarray, radius: float, at: Optional[np.ndarray] = None,
+                      tree: Optional[cKDTree] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Surface variation of the ``cloud`` (N, 3) points within ``radius`` of each query point.
+
+    ``at`` (m, 3) query points (default: the cloud's own, each ball then holds its centre).
+    Returns ((m,) float64 variation, (m,) int64 number of points in the ball); 0 for balls of
+    fewer than 2 points. The plain reference: one ball query and one eigen-decomposition per
+    query point."""
+    cloud = np.asarray(cloud, dtype=np.float64)
+    at = cloud if at is None else np.asarray(at, dtype=np.float64)
+    tree = cKDTree(cloud) if tree is None else tree
+    out = np.zeros(len(at))
+    counts = np.zeros(len(at), dtype=np.int64)
+    for j, idx in enumerate(tree.query_ball_point(at, radius)):
+        counts[j] = len(idx)
+        if len(idx) >= 2:
+            x = cloud[idx] - cloud[idx].mean(axis=0)
+            ev = np.linalg.eigvalsh(x.T @ x)
+            total = float(ev.sum())
+            out[j] = max(float(ev[0]), 0.0) / total if total > 1e-30 else 0.0
+    return out, counts
+
+
+def cloud_variation(cloud: np.ndarray, radii: Sequence[float]) -> np.ndarray:
+    """(N, len(radii)) float32 surface variation of every ``cloud`` (N, 3) point within each
+    of ``radii`` (its own ball, itself included), as :func:`surface_variation` computes it.
+
+    Per radius one pair query (``cKDTree.query_pairs``, i < j), then the ball's raw moments of
+    every point at once: count, sum of points and sum of their outer products are
+    ``(I + A + A^T) @ [1, p, p p^T]`` for the sparse (COO, unsorted) matrix ``A`` of the pairs.
+    Coordinates are taken from the cloud's centroid; in float64 the raw-moment covariance keeps
+    about 12 digits for balls of cube size (coordinates <= 1, covariances >= 1e-6). About 4x
+    faster than :func:`surface_variation` on a 17k-point cloud at l/2 and l."""
+    from scipy.sparse import coo_matrix
+
+    cloud = np.asarray(cloud, dtype=np.float64)
+    n = len(cloud)
+    out = np.zeros((n, len(radii)), dtype=np.float32)
+    if n == 0:
+        return out
+    x = cloud - cloud.mean(axis=0)
+    upper = np.triu_indices(3)
+    moments = np.concatenate([np.ones((n, 1)), x, (x[:, :, None] * x[:, None, :])[:, upper[0], upper[1]]], axis=1)
+    tree = cKDTree(x)
+    for c, radius in enumerate(radii):
+        pairs = tree.query_pairs(float(radius), output_type="ndarray")
+        a = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        sums = moments + a @ moments + a.T @ moments  # (n, 10): count, sum p, sum of p p^T (upper triangle)
+        s2 = np.empty((n, 3, 3))
+        s2[:, upper[0], upper[1]] = sums[:, 4:]
+        s2[:, upper[1], upper[0]] = sums[:, 4:]
+        out[:, c] = _variation_of_moments(sums[:, 0], sums[:, 1:4], s2)
+    return out
