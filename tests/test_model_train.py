@@ -188,6 +188,17 @@ def test_init_starts_a_new_run_from_weights(data, tmp_path, capsys):
     cfg12, w12, _, _ = read_weights(wide / "checkpoint.npz")
     assert cfg12.width == 12 and w12["encoder0.conv0.weight"].shape == (3, 3, 3, 12, 12)
     assert json.loads((wide / "config.json").read_text())["model"]["width"] == 12
+    # --crease-features adds the two surface-variation channels as zero rows of the first point
+    # layer, then trains them; a resumed run keeps them.
+    crease = tmp_path / "crease"
+    assert main(["train", "--data", str(d), "--out", str(crease), "--epochs", "1", "--val", "none", "--init",
+                 str(first / "model.npz"), "--crease-features", "--quiet"]) == 0
+    cfg_c, w_c, _, _ = read_weights(crease / "checkpoint.npz")
+    assert cfg_c.crease_features and w_c["encoder0.point0.weight"].shape == (8, 8)
+    assert np.abs(w_c["encoder0.point0.weight"][6:]).max() > 0  # the new rows moved from zero
+    assert main(["train", "--data", str(d), "--out", str(crease), "--epochs", "2", "--val", "none", "--resume",
+                 "--quiet"]) == 0
+    assert read_weights(crease / "checkpoint.npz")[0].crease_features
 
 
 def test_augment_lists(data, tmp_path, capsys):

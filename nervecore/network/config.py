@@ -15,9 +15,9 @@ __all__ = ["ModelConfig", "CONFIG_LIMITS", "CREASE_RADII", "CREASE_SCALE"]
 #: Radii, in cube edges, of the surface variation channels (``ModelConfig.crease_features``).
 CREASE_RADII = (0.5, 1.0)
 #: The channels are the variation (0 on a plane, at most 1/3) times this, about the size of the
-#: coordinate channels (creases read 0.5-1, small blends 0.1-0.2), so Adam moves their weights'
-#: effect as fast as the others'.
-CREASE_SCALE = 10.0
+#: coordinate channels (creases read about 1.3, small blends 0.2, noise of l/2 up to 6.7), so
+#: Adam's steps move their weights' effect as fast as the others'.
+CREASE_SCALE = 20.0
 
 #: Upper bounds of the integer options of :class:`ModelConfig` (memory grows as resolution^3 x width).
 CONFIG_LIMITS = {"resolution": 256, "width": 1024, "k": 64, "point_layers": 32, "conv_layers": 32,
