@@ -42,6 +42,7 @@ import nervecore  # noqa: E402
 from nervecore.data import load_sample  # noqa: E402
 from nervecore.evaluation import SPACING, curve_samples, perturb  # noqa: E402
 from nervecore.grid import normalization_for  # noqa: E402
+from nervecore.network import variation  # noqa: E402
 from nervecore.input_policy import voxel_representatives  # noqa: E402
 from nervecore.metrics import MATCH_CD, curve_distances, match_curves, resample  # noqa: E402
 
@@ -51,15 +52,10 @@ QUANTILES = (10, 25, 50, 75, 90)
 
 
 def surface_variation(cloud: np.ndarray, tree: cKDTree, at: np.ndarray, radius: float) -> np.ndarray:
-    """(m,) l0 / (l0 + l1 + l2) of the covariance of the cloud points within ``radius`` of each
-    of ``at`` (m, 3); NaN with fewer than 6 points."""
-    out = np.full(len(at), np.nan)
-    for j, idx in enumerate(tree.query_ball_point(at, radius)):
-        if len(idx) >= 6:
-            x = cloud[idx] - cloud[idx].mean(axis=0)
-            ev = np.linalg.eigvalsh(x.T @ x)
-            out[j] = ev[0] / max(float(ev.sum()), 1e-30)
-    return out
+    """(m,) surface variation of the cloud points within ``radius`` of each of ``at`` (m, 3)
+    (:func:`nervecore.network.variation.surface_variation`); NaN with fewer than 6 points."""
+    v, counts = variation.surface_variation(cloud, radius, at=at, tree=tree)
+    return np.where(counts >= 6, v, np.nan)
 
 
 def measure(shape, index: int, model, l: float, dihedral: bool) -> dict:

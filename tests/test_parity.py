@@ -22,6 +22,7 @@ CONFIGS = {
     "default": dict(resolution=16, width=16),
     "separate": dict(resolution=8, width=8, separate_encoders=True, input_features="point", k=4,
                      point_layers=2, conv_layers=2, decoder_layers=3),
+    "crease": dict(resolution=8, width=8, crease_features=True, point_layers=2, conv_layers=2, decoder_layers=3),
 }
 
 
