@@ -132,12 +132,13 @@ def gt_predictor(resolution: int) -> Predictor:
 def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], predict: Predictor,
                    refine_options: Optional[dict] = None, curve_options: Optional[dict] = None,
                    teacher_forced: Optional[Predictor] = None, match_cd: float = MATCH_CD,
-                   on_result: Optional[Callable] = None) -> ShapeScore:
+                   on_result: Optional[Callable] = None, check_options: Optional[dict] = None) -> ShapeScore:
     """Score one shape; ``predict(points, curves) -> NerveGrid`` is the network or the GT oracle.
 
     ``teacher_forced(points, curves)``, when given, supplies the grid C_e and D_p are taken
     from (the paper's masks, see :func:`teacher_forced_grid`); R_o and P_o always come from
-    ``predict``. ``match_cd`` is the CD below which a fitted and a GT curve match.
+    ``predict``. ``match_cd`` is the CD below which a fitted and a GT curve match. The fitted
+    curves are checked against ``points`` as :func:`nervecore.extract` does (``check_options``).
     ``on_result(score, points, curves, result)``, when given, sees every shape that produced a
     result (pictures of the evaluation).
     """
@@ -145,7 +146,7 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
     t0 = time.perf_counter()
     try:
         grid = predict(points, curves)
-        result: Result = from_grid(grid, refine_options, curve_options)
+        result: Result = from_grid(grid, refine_options, curve_options, points, check_options)
     except Exception as exc:  # one bad shape must not end an evaluation: it is a listed failure
         score.failed, score.error = True, f"{type(exc).__name__}: {exc}"
         return score

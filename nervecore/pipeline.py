@@ -16,7 +16,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .curves import Curve
-from .fitting import extract_curves
+from .fitting import drop_flat_curves, extract_curves
 from .grid import PWL, NerveGrid, to_pwl
 from .refine import refine
 
@@ -117,8 +117,15 @@ def from_grid(
     grid: NerveGrid,
     refine_options: Optional[dict] = None,
     curve_options: Optional[dict] = None,
+    points=None,
+    check_options: Optional[dict] = None,
 ) -> Result:
-    """Decode, refine and fit a grid; outputs are mapped back through ``grid.transform``."""
+    """Decode, refine and fit a grid; outputs are mapped back through ``grid.transform``.
+
+    With the raw cloud ``points`` (N, 3, the frame the grid was predicted from), the fitted
+    curves are checked against it (:func:`nervecore.fitting.drop_flat_curves`: a curve on a
+    flat surface with no crease near it is dropped; ``check_options`` override
+    :data:`nervecore.fitting.CHECK_DEFAULTS`, ``{"enabled": False}`` keeps every curve)."""
     if not isinstance(grid, NerveGrid):
         raise TypeError(f"from_grid expects a NerveGrid, got {type(grid).__name__}")
     t0 = time.perf_counter()
@@ -129,6 +136,10 @@ def from_grid(
     curves = extract_curves(refined, grid.resolution, **(curve_options or {}))
     t3 = time.perf_counter()
     norm = grid.transform
+    timings = {"to_pwl": t1 - t0, "refine": t2 - t1, "extract_curves": t3 - t2}
+    if points is not None:
+        curves, _ = drop_flat_curves(curves, points, norm, grid.resolution, **(check_options or {}))
+        timings["cloud_check"] = time.perf_counter() - t3
     if not norm.is_identity:
         curves = [c.transformed(norm.to_input, 1.0 / norm.scale) for c in curves]
     return Result(
@@ -136,7 +147,7 @@ def from_grid(
         pwl=_to_input_frame(grid, refined),
         curves=curves,
         raw_pwl=_to_input_frame(grid, raw),
-        timings={"to_pwl": t1 - t0, "refine": t2 - t1, "extract_curves": t3 - t2},
+        timings=timings,
     )
 
 
@@ -148,6 +159,7 @@ def extract(
     refine_options: Optional[dict] = None,
     curve_options: Optional[dict] = None,
     tta: int | str = "auto",
+    check_options: Optional[dict] = None,
 ) -> Result:
     """Sharp feature curves of a raw point cloud (N, 3) in any frame.
 
@@ -155,7 +167,8 @@ def extract(
     ``backend``'s model is loaded from ``weights`` (``None``: the packaged default).
     ``tta`` > 1 averages the network over that many symmetric copies of the cloud
     (``Model.predict(points, tta=K)``; 1 = off); ``"auto"`` (the default) is 1 below 131072
-    points and 4 from there up (:func:`nervecore.network.resolve_tta`).
+    points and 4 from there up (:func:`nervecore.network.resolve_tta`). The curves are checked
+    against the cloud (:func:`from_grid`; ``check_options={"enabled": False}`` skips it).
     """
     from .network import check_points, load_model, resolve_tta
     from .grid import check_scale
@@ -169,6 +182,6 @@ def extract(
     t1 = time.perf_counter()
     grid = model.predict(pts, tta=k)
     t2 = time.perf_counter()
-    result = from_grid(grid, refine_options, curve_options)
+    result = from_grid(grid, refine_options, curve_options, pts, check_options)
     result.timings.update({"load_model": t1 - t0, "predict": t2 - t1})
     return result

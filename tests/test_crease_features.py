@@ -32,11 +32,12 @@ def _cloud(seed: int, n: int) -> np.ndarray:
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 400), radius=st.floats(0.05, 0.6))
 def test_the_fast_path_matches_the_ball_query_reference(seed, n, radius):
     cloud = _cloud(seed, n)
-    fast = cloud_variation(cloud, [radius, radius / 2])
+    fast, fast_counts = cloud_variation(cloud, [radius, radius / 2], return_counts=True)
     for c, r in enumerate((radius, radius / 2)):
         ref, counts = surface_variation(cloud, r)
         assert counts.min() >= 1  # every ball holds its centre
         np.testing.assert_allclose(fast[:, c], ref, atol=1e-6)
+        np.testing.assert_array_equal(fast_counts[:, c], counts)
 
 
 def test_planes_read_zero_and_a_crease_reads_high():

@@ -61,6 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     from ..threads import add_threads_option
 
     add_threads_option(p)
+    p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
+                   help="score every fitted curve, without the check against the cloud that nervecore extract "
+                        "applies (nervecore.fitting.cloud_check)")
     p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
                    "(shapes without one: unknown)")
     p.add_argument("--worst", type=int, default=5, metavar="N",
@@ -114,6 +117,8 @@ def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging)
 
     plots = _plots(args, shapes, stage) if args.plot else None
     options = {"match_cd": match_cd}
+    if not args.cloud_check:
+        options["check_options"] = {"enabled": False}
     if plots is not None:
         options["on_result"] = plots
     if args.gt:

@@ -105,6 +105,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
                         "about K times the network time; 1 = off); default auto: 1 below 131072 points, 4 "
                         "from there up (big clouds get the same curves as their subsamples)")
+    p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
+                   help="keep every fitted curve (by default a curve lying on a flat surface with no crease "
+                        "within 2 cube edges of it is dropped: nervecore.fitting.cloud_check)")
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -181,6 +184,7 @@ class Options:
     weights: Optional[str]
     threads: Optional[int]
     verbosity: int
+    cloud_check: bool = True
 
 
 def _is_glob(spec: str) -> bool:
@@ -314,7 +318,8 @@ def options_of(args: argparse.Namespace, fmt: str) -> Options:
     return Options(fmt=fmt, spacing=args.spacing, samples=args.samples, binary=args.binary, units=args.units,
                    mesh_points=args.mesh_points, tta=args.tta, force=args.force, backend=args.backend,
                    weights=None if args.weights is None else str(args.weights),
-                   threads=getattr(args, "threads", None), verbosity=_verbosity(args))
+                   threads=getattr(args, "threads", None), verbosity=_verbosity(args),
+                   cloud_check=getattr(args, "cloud_check", True))
 
 
 # ---------------------------------------------------------------------- one input
@@ -343,7 +348,7 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
                "curve F1 on the held-out split); consider --resolution 32")
     t1 = time.perf_counter()
     try:
-        result = extract(points, model=model, tta=opt.tta)
+        result = extract(points, model=model, tta=opt.tta, check_options=None if opt.cloud_check else {"enabled": False})
     except ValueError as exc:
         raise ValueError(exc if str(exc).startswith(str(job.input)) else f"{job.input}: {exc}") from None
     t2 = time.perf_counter()

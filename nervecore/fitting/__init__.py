@@ -9,10 +9,13 @@
 - one fit per concept, each a named :class:`Fit` (``fit``): the line (``lines``), the arc
   (``arcs``), the circle (``circles``), B-splines (``bspline``), and as curves the public
   :func:`fit_line`, :func:`fit_arc`, :func:`fit_circle` (``primitives``), :func:`fit_bspline`;
-  sharp corners (``corners``). Where a fast kernel exists, ``version=`` picks it.
+  sharp corners (``corners``). Where a fast kernel exists, ``version=`` picks it;
+- :func:`drop_flat_curves` (``cloud_check``): fitted curves checked against the point cloud,
+  those on a flat surface with no crease near them dropped.
 """
 
 from .bspline import fit_bspline, spline_stays_near
+from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_flat_curves
 from .corners import corner_indices
 from .extraction import extract_curves
 from .fit import Fit, Piece
@@ -22,11 +25,14 @@ from .primitives import fit_arc, fit_circle, fit_line
 from .segmentation import fit_path, path_pieces, piece_curve
 
 __all__ = [
+    "CHECK_DEFAULTS",
     "FIT_DEFAULTS",
     "Fit",
     "FitOptions",
     "Piece",
     "corner_indices",
+    "crease_readings",
+    "drop_flat_curves",
     "extract_curves",
     "fit_arc",
     "fit_bspline",

@@ -58,9 +58,10 @@ def surface_variation(cloud: np.ndarray, radius: float, at: Optional[np.ndarray]
     return out, counts
 
 
-def cloud_variation(cloud: np.ndarray, radii: Sequence[float]) -> np.ndarray:
+def cloud_variation(cloud: np.ndarray, radii: Sequence[float], return_counts: bool = False):
     """(N, len(radii)) float32 surface variation of every ``cloud`` (N, 3) point within each
-    of ``radii`` (its own ball, itself included), as :func:`surface_variation` computes it.
+    of ``radii`` (its own ball, itself included), as :func:`surface_variation` computes it;
+    with ``return_counts`` also the (N, len(radii)) int64 number of points in each ball.
 
     Per radius one pair query (``cKDTree.query_pairs``, i < j), then the ball's raw moments of
     every point at once: count, sum of points and sum of their outer products are
@@ -73,8 +74,9 @@ def cloud_variation(cloud: np.ndarray, radii: Sequence[float]) -> np.ndarray:
     cloud = np.asarray(cloud, dtype=np.float64)
     n = len(cloud)
     out = np.zeros((n, len(radii)), dtype=np.float32)
+    counts = np.ones((n, len(radii)), dtype=np.int64)
     if n == 0:
-        return out
+        return (out, counts) if return_counts else out
     x = cloud - cloud.mean(axis=0)
     upper = np.triu_indices(3)
     moments = np.concatenate([np.ones((n, 1)), x, (x[:, :, None] * x[:, None, :])[:, upper[0], upper[1]]], axis=1)
@@ -87,4 +89,5 @@ def cloud_variation(cloud: np.ndarray, radii: Sequence[float]) -> np.ndarray:
         s2[:, upper[0], upper[1]] = sums[:, 4:]
         s2[:, upper[1], upper[0]] = sums[:, 4:]
         out[:, c] = _variation_of_moments(sums[:, 0], sums[:, 1:4], s2)
-    return out
+        counts[:, c] = np.rint(sums[:, 0]).astype(np.int64)
+    return (out, counts) if return_counts else out

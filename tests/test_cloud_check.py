@@ -1,0 +1,81 @@
+"""The cloud check of fitted curves (``nervecore.fitting.cloud_check``): curves on a flat
+surface with no crease near them go, curves on or next to a crease stay, and a cloud too
+sparse to tell keeps everything."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from nervecore.fitting import CHECK_DEFAULTS, crease_readings, drop_flat_curves, fit_line
+from nervecore.grid import Normalization, normalization_for
+from nervecore.pipeline import from_grid
+
+from .shapes import box_shape
+
+R = 32
+L = 2.0 / R
+
+
+def _line(a, b) -> object:
+    return fit_line(np.linspace(a, b, 20))[0]
+
+
+def _box_cloud(n: int = 60000, seed: int = 0) -> np.ndarray:
+    """A box [-0.9, 0.9] x [-0.9, 0.9] x [-0.3, 0.3] in the grid frame, densely sampled."""
+    return box_shape(n, seed, size=(1.8, 1.8, 0.6), offset=(-0.9, -0.9, -0.3)).points
+
+
+IDENTITY = Normalization()
+
+
+def test_a_line_across_a_flat_face_goes_and_the_true_edges_stay():
+    cloud = _box_cloud()
+    edge = _line([-0.6, -0.9, 0.3], [0.6, -0.9, 0.3])  # on the box's top front edge
+    beside = _line([-0.6, -0.9 + L, 0.3], [0.6, -0.9 + L, 0.3])  # a cube off that edge, on the top face
+    across = _line([-0.5, -0.2, 0.3], [0.5, 0.3, 0.3])  # in the middle of the top face
+    kept, dropped = drop_flat_curves([edge, beside, across], cloud, IDENTITY, R)
+    assert dropped == 1 and kept == [edge, beside]
+    readings = crease_readings([edge, beside, across], cloud, R)
+    assert readings[0, 0] > 0.05  # a 90-degree crease
+    assert readings[2, 0] < 1e-3 and readings[2, 1] < 1e-3
+    assert np.isnan(readings[0, 1])  # only flat curves get the second reading
+
+
+def test_disabled_or_sparse_keeps_every_curve():
+    across = _line([-0.5, -0.2, 0.3], [0.5, 0.3, 0.3])
+    assert drop_flat_curves([across], _box_cloud(), IDENTITY, R, enabled=False) == ([across], 0)
+    sparse = _box_cloud(n=600)  # about one point per cube: balls of l/2 hold too few to read
+    assert drop_flat_curves([across], sparse, IDENTITY, R) == ([across], 0)
+    assert np.isnan(crease_readings([across], sparse, R)).all()
+    with pytest.raises(ValueError, match="unknown option"):
+        drop_flat_curves([across], sparse, IDENTITY, R, flatness=0.1)
+
+
+@settings(max_examples=8, deadline=None)
+@given(scale=st.floats(0.01, 1000.0), shift=st.floats(-50.0, 50.0), seed=st.integers(0, 100))
+def test_the_check_works_in_the_grid_frame_whatever_the_input_frame(scale, shift, seed):
+    cloud = _box_cloud(seed=seed)
+    raw = cloud * scale + shift
+    norm = normalization_for(raw, extent=0.9)
+    grid_cloud = norm.to_grid(raw)
+    across = _line(norm.to_grid(np.array([-0.5, -0.2, 0.3]) * scale + shift),
+                   norm.to_grid(np.array([0.5, 0.3, 0.3]) * scale + shift))
+    edge = _line(norm.to_grid(np.array([-0.6, -0.9, 0.3]) * scale + shift),
+                 norm.to_grid(np.array([0.6, -0.9, 0.3]) * scale + shift))
+    kept, dropped = drop_flat_curves([edge, across], raw, norm, R)
+    assert dropped == 1 and kept == [edge]
+    assert np.abs(grid_cloud).max() <= 1.0
+
+
+def test_from_grid_checks_only_when_given_the_cloud():
+    from nervecore.evaluation import gt_predictor
+
+    shape = box_shape(40000, seed=2, size=(1.6, 1.2, 0.8), samples=32)
+    grid = gt_predictor(R)(shape.points, shape.curves)
+    plain = from_grid(grid)
+    checked = from_grid(grid, points=shape.points)
+    assert len(checked.curves) == len(plain.curves) == 12  # every true edge reads as a crease
+    assert "cloud_check" in checked.timings and "cloud_check" not in plain.timings
+    assert CHECK_DEFAULTS["enabled"]
