@@ -114,3 +114,20 @@ def test_the_config_option_is_checked():
     with pytest.raises(ValueError, match="crease_features"):
         ModelConfig(crease_features="yes")
     assert ModelConfig.from_dict(ModelConfig(crease_features=True).to_dict()).crease_features
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), rank=st.integers(0, 3), scale=st.floats(1e-6, 10.0))
+def test_the_closed_form_smallest_eigenvalue_matches_eigvalsh(seed, rank, scale):
+    from nervecore.network.variation import _smallest_eigenvalue
+
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(64, 5, 3)) * scale
+    if rank < 3:  # flat (rank 2), line-like (rank 1) or single-point (rank 0) neighbourhoods
+        x[..., rank:] = 0.0
+    cov = np.einsum("nki,nkj->nij", x, x) / 5
+    cov[:4] = np.eye(3) * scale  # isotropic: all three eigenvalues equal
+    want = np.linalg.eigvalsh(cov)[:, 0]
+    trace = np.trace(cov, axis1=1, axis2=2)
+    # repeated eigenvalues (line-like, isotropic) cost the arccos half its digits: 1e-7 of the trace
+    assert (np.abs(_smallest_eigenvalue(cov) - want) <= 1e-7 * trace + 1e-300).all()

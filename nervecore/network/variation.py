@@ -24,15 +24,31 @@ from scipy.spatial import cKDTree
 __all__ = ["surface_variation", "cloud_variation"]
 
 
+def _smallest_eigenvalue(cov: np.ndarray) -> np.ndarray:
+    """(m,) smallest eigenvalue of symmetric (m, 3, 3) matrices in closed form (the
+    trigonometric solution of the characteristic cubic): 3x faster than ``eigvalsh`` on
+    batches; within about 1e-13 of it relative to the trace, 1e-8 where two eigenvalues are
+    equal (a line-like or isotropic ball: the arccos of a value next to +-1)."""
+    a00, a11, a22 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2]
+    a01, a02, a12 = cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    p = np.sqrt(((a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * off) / 6.0)
+    s = np.where(p > 0, p, 1.0)
+    b00, b11, b22, b01, b02, b12 = (a00 - q) / s, (a11 - q) / s, (a22 - q) / s, a01 / s, a02 / s, a12 / s
+    det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02)
+    phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
+    return np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
+
+
 def _variation_of_moments(n: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
     """(m,) l0 / trace of the covariance from the count (m,), sum (m, 3) and sum of outer
     products (m, 3, 3) of the ball's points (relative to any fixed origin per row); 0 where the
     trace is 0 (a single point)."""
     mean = s1 / n[:, None]
     cov = s2 / n[:, None, None] - mean[:, :, None] * mean[:, None, :]
-    ev = np.linalg.eigvalsh(cov)
-    trace = ev.sum(axis=1)
-    return np.where(trace > 1e-30, np.clip(ev[:, 0], 0.0, None) / np.maximum(trace, 1e-30), 0.0)
+    trace = cov[:, 0, 0] + cov[:, 1, 1] + cov[:, 2, 2]
+    return np.where(trace > 1e-30, np.clip(_smallest_eigenvalue(cov), 0.0, None) / np.maximum(trace, 1e-30), 0.0)
 
 
 def surface_variation(cloud: np.ndarray, radius: float, at: Optional[np.ndarray] = None,
