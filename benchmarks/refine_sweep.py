@@ -4,8 +4,9 @@ The network runs once per shape (its grid is cached in ``--cache``, keyed by the
 the row and the shape); every variant then re-runs only refinement and fitting on the same
 grids, so a variant over 330 shapes costs about a minute. Each variant is ``NAME`` or
 ``NAME:opt=value,opt=value`` with options of :func:`nervecore.refine.refine` (the names of
-``nervecore.refine.DEFAULTS``) or of :func:`nervecore.fitting.extract_curves` (prefix
-``fit.``). Rows as in ``synthetic_split.py`` (``perturb`` seeded per shape); one Markdown
+``nervecore.refine.DEFAULTS``), of :func:`nervecore.fitting.extract_curves` (prefix
+``fit.``) or of the cloud check :func:`nervecore.fitting.drop_flat_curves` (prefix ``check.``,
+e.g. ``nocheck:check.enabled=False``). Rows as in ``synthetic_split.py`` (``perturb`` seeded per shape); one Markdown
 table per row on stdout: the raw grid PWL's CD (the same for every variant), the parametric
 CD mean / median and worst part, HD, curve-instance F1, parts above param CD 0.01, and the mean of
 ``param CD - PWL CD`` (below zero: the end product is closer to the GT than the raw PWL).
@@ -34,13 +35,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from synthetic_split import load  # noqa: E402
 
 
-def parse_variant(spec: str) -> Tuple[str, dict, dict]:
-    """``NAME[:k=v,...]`` -> (name, refine options, fit options); values parsed as Python
-    literals where they are (``True``, ``3``, ``0.5``), else kept as strings."""
+def parse_variant(spec: str) -> Tuple[str, dict, dict, dict]:
+    """``NAME[:k=v,...]`` -> (name, refine options, fit options, cloud-check options); values
+    parsed as Python literals where they are (``True``, ``3``, ``0.5``), else kept as strings."""
     import ast
 
     name, _, rest = spec.partition(":")
-    refine, fit = {}, {}
+    refine, fit, check = {}, {}, {}
     for item in filter(None, rest.split(",")):
         key, eq, value = item.partition("=")
         if not eq:
@@ -51,9 +52,11 @@ def parse_variant(spec: str) -> Tuple[str, dict, dict]:
             v = value
         if key.startswith("fit."):
             fit[key[4:]] = v
+        elif key.startswith("check."):
+            check[key[6:]] = v
         else:
             refine[key] = v
-    return name, refine, fit
+    return name, refine, fit, check
 
 
 def parse_row(row: str) -> Tuple[int | None, float]:
@@ -105,11 +108,11 @@ def main(argv=None) -> int:
         print(f"\n## row {row}\n")
         print("| variant | PWL CD | param CD mean / median | worst param CD | param HD | F1 | param CD > 0.01 | param - PWL (mean) |")
         print("|---|---|---|---|---|---|---|---|")
-        for name, ropt, fopt in variants:
+        for name, ropt, fopt, copt in variants:
             rows: Dict[str, list] = {"pwl": [], "cd": [], "hd": [], "f1": []}
             for s, pts, grid in items:
                 sc = evaluate_shape(s.name, pts, s.curves, lambda p, c, g=grid: g,
-                                    refine_options=ropt, curve_options=fopt)
+                                    refine_options=ropt, curve_options=fopt, check_options=copt)
                 rows["pwl"].append(sc.pwl_cd)
                 rows["cd"].append(sc.param_cd)
                 rows["hd"].append(sc.param_hd)

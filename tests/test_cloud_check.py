@@ -79,3 +79,15 @@ def test_from_grid_checks_only_when_given_the_cloud():
     assert len(checked.curves) == len(plain.curves) == 12  # every true edge reads as a crease
     assert "cloud_check" in checked.timings and "cloud_check" not in plain.timings
     assert CHECK_DEFAULTS["enabled"]
+
+
+def test_a_curve_read_on_less_than_half_its_length_is_kept():
+    rng = np.random.default_rng(5)
+    sparse = rng.uniform([-0.9, -0.9, 0.0], [0.9, 0.9, 0.0], (300, 3))  # balls of l/2 too empty to read
+    dense = rng.uniform([-0.5, -0.1, 0.0], [-0.2, 0.1, 0.0], (6000, 3))  # a flat patch under 30 % of the curve
+    cloud = np.concatenate([sparse, dense])
+    across = _line([-0.5, 0.0, 0.0], [0.5, 0.0, 0.0])
+    assert np.isnan(crease_readings([across], cloud, R, voxel=0.0)[0, 0])
+    assert drop_flat_curves([across], cloud, IDENTITY, R, voxel=0.0) == ([across], 0)
+    inside = _line([-0.45, 0.0, 0.0], [-0.25, 0.0, 0.0])  # wholly on the dense patch: read, flat, dropped
+    assert drop_flat_curves([inside], cloud, IDENTITY, R, voxel=0.0) == ([], 1)

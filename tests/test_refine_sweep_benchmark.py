@@ -16,10 +16,11 @@ def _bench():
 
 def test_variants_split_refine_and_fit_options():
     b = _bench()
-    assert b.parse_variant("default") == ("default", {}, {})
-    name, refine, fit = b.parse_variant("x:delta_r=3,hooks=True,fit.split_turn=30,restore_min_vertices=2")
+    assert b.parse_variant("default") == ("default", {}, {}, {})
+    name, refine, fit, check = b.parse_variant(
+        "x:delta_r=3,hooks=True,fit.split_turn=30,restore_min_vertices=2,check.enabled=False")
     assert name == "x" and refine == {"delta_r": 3, "hooks": True, "restore_min_vertices": 2}
-    assert fit == {"split_turn": 30}
+    assert fit == {"split_turn": 30} and check == {"enabled": False}
     with pytest.raises(SystemExit, match="not opt=value"):
         b.parse_variant("x:delta_r")
 

@@ -30,11 +30,17 @@ from ..metrics import resample
 
 __all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves"]
 
-#: Options of :func:`drop_flat_curves` (lengths in cube edges l).
+#: Options of :func:`drop_flat_curves` (lengths in cube edges l). ``near``: what a crease at
+#: the label rule's 20 degrees reads at l/2 (0.0067; 25 degrees 0.009, 30 degrees 0.012), so no
+#: edge the data calls sharp counts as "no crease". Chosen on the held-out synthetic split
+#: (``benchmarks/crease_indicators.py``, README "Checking curves against the cloud"): 0.01 gained
+#: more there (param CD -6.1 % at 32768 points against -2.7 %) but reaches the shallow true
+#: creases of a dev part at 8192 points. ``flat``: 0.016, a quarter of what true curves read
+#: where they lie (median 0.065); 0.008 drops the same curves.
 CHECK_DEFAULTS: Dict[str, float] = {
     "enabled": True,
     "flat": 0.016,
-    "near": 0.01,
+    "near": 0.0067,
     "reach": 2.0,
     "radius": 0.5,
     "min_points": 6,
