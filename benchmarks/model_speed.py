@@ -47,7 +47,9 @@ def synthetic_part(n: int, seed: int = 0) -> Shape:
     n_wall = n // 10
     t = rng.uniform(0, 2 * np.pi, n_wall)
     wall = np.stack([c[0] + rad * np.cos(t), c[1] + rad * np.sin(t), rng.uniform(0, 1, n_wall)], axis=1)
-    points = np.concatenate(pts + [wall])[:n]
+    # (Before 2026-12-24 the faces filled all n points and the wall was cut off: the hole was a
+    # flat face's open boundary, which no closed solid has.)
+    points = np.concatenate([np.concatenate(pts)[: n - n_wall], wall])
     corners = np.array([[x, y, z] for x in (0, 2) for y in (0, 1) for z in (0, 1)], dtype=float)
     curves = [
         np.linspace(corners[i], corners[j], 32)
