@@ -8,6 +8,7 @@ scheduler (``tcp://host:8786``, or anything :class:`distributed.Client` accepts)
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 from typing import Iterator
 
@@ -35,11 +36,26 @@ def parse_scheduler(spec: str) -> tuple[str, int | str]:
     return "address", spec
 
 
+# Thread-count variables Dask's nanny sets to 1 in every worker by default. A local worker gets
+# the calling process's own values instead (unset stays unset): BLAS results depend on their
+# thread count in the last bit, and a local cluster must write what one process writes.
+_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def _worker_environ(dask) -> dict:
+    """Dask's pre-spawn environment of the workers with the thread variables of this process."""
+    env = {k: v for k, v in dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {}).items()
+           if k not in _THREAD_VARS}
+    env.update({k: os.environ[k] for k in _THREAD_VARS if k in os.environ})
+    return env
+
+
 @contextlib.contextmanager
 def dask_client(spec: str) -> Iterator["object"]:
     """A ``distributed.Client`` for ``spec`` (see :func:`parse_scheduler`), closed on exit.
 
-    ``local:N`` starts N single-threaded worker processes without the dashboard; the cluster is
+    ``local:N`` starts N single-threaded worker processes without the dashboard (with this
+    process's BLAS / OpenMP thread variables, not Dask's 1: :func:`_worker_environ`); the cluster is
     closed with the client. Raises ImportError naming the extra when Dask is missing.
     """
     kind, value = parse_scheduler(spec)
@@ -48,8 +64,11 @@ def dask_client(spec: str) -> Iterator["object"]:
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("--scheduler needs Dask: pip install 'nervecore[distributed]'") from exc
     if kind == "local":
-        cluster = LocalCluster(n_workers=int(value), threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        import dask
+
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ(dask)}):
+            cluster = LocalCluster(n_workers=int(value), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
         try:
             with Client(cluster) as client:
                 yield client

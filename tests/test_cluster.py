@@ -26,3 +26,19 @@ def test_bad_scheduler_specs(spec, message):
     with pytest.raises(ValueError, match=message) as exc:
         parse_scheduler(spec)
     assert "\n" not in str(exc.value)
+
+
+def test_local_workers_get_this_process_thread_variables(monkeypatch):
+    """Dask pins BLAS/OpenMP to one thread in its workers; a local cluster instead hands them the
+    caller's own settings, so their floating-point results are the caller's (last bits included)."""
+    dask = pytest.importorskip("dask")
+    pytest.importorskip("distributed")  # (its defaults join dask's config on import)
+    from nervecore.cluster import _THREAD_VARS, _worker_environ
+
+    for k in _THREAD_VARS:
+        monkeypatch.delenv(k, raising=False)
+    env = _worker_environ(dask)
+    assert not set(_THREAD_VARS) & set(env)
+    assert env.get("MALLOC_TRIM_THRESHOLD_") == dask.config.get("distributed.nanny.pre-spawn-environ")["MALLOC_TRIM_THRESHOLD_"]
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    assert _worker_environ(dask)["OPENBLAS_NUM_THREADS"] == "2"
