@@ -40,7 +40,7 @@ def _blas_threads(n: int):
     """A context limiting BLAS to ``n`` threads (threadpoolctl), or a no-op without it."""
     try:
         from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - optional
+    except ImportError:  # pragma: no cover - a dependency since 2026-12-24; kept for old installs
         return contextlib.nullcontext()
     return threadpool_limits(limits=int(n), user_api="blas")
 
