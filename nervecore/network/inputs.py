@@ -88,8 +88,7 @@ def _prepare(points, config: ModelConfig, transform: Optional[Normalization] = N
     if config.input_voxel > 0:
         g = g[voxel_representatives(g, config.input_voxel * 2.0 / r)]
     nn = _neighbour_indices(g, config.k)
-    variation = crease_channels(g, config)
-    return _inputs_from_neighbours(g, nn, config, transform, variation=variation), nn
+    return _inputs_from_neighbours(g, nn, config, transform), nn
 
 
 def crease_channels(g: np.ndarray, config: ModelConfig) -> Optional[np.ndarray]:
@@ -144,9 +143,10 @@ def _inputs_from_neighbours(g: np.ndarray, nn: np.ndarray, config: ModelConfig, 
     r = config.resolution
     n, k = nn.shape
     both = config.input_features == "both"
-    if config.crease_features and variation is None:
+    if not config.crease_features:
+        variation = None
+    elif variation is None:
         variation = crease_channels(g, config)
-    variation = variation if config.crease_features else None
     g32 = g.astype(np.float32)
     idx = cube_index(g, r)
     flat = (idx[:, 0] * r + idx[:, 1]) * r + idx[:, 2]
