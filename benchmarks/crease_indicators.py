@@ -81,12 +81,13 @@ def measure(shape, index: int, model, l: float, dihedral: bool, points: int = PO
     # the pipeline's own readings (nervecore.fitting.cloud_check), for every curve
     readings = crease_readings([c.transformed(norm.to_grid, norm.scale) for c in result.curves], cloud,
                                model.resolution, flat=np.inf)
-    for s, (here, near) in zip(samples, readings):
+    for s, c, (here, near, concentration) in zip(samples, result.curves, readings):
         snapped = cloud[tree.query(s)[1]]
         cubes = cube_index(s, model.resolution)
         row = {"dist": float(gt_grid.query(s)[0].mean() / l),
                "conf": float(occ[cubes[:, 0], cubes[:, 1], cubes[:, 2]].mean()) if len(s) else np.nan,
-               "here": here, "near": near,
+               "here": here, "near": near, "concentration": concentration,
+               "length": float(c.length * norm.scale / l),
                "v_half": float(np.nanmedian(surface_variation(cloud, tree, snapped, 0.5 * l))) if len(s) else np.nan,
                "v_one": float(np.nanmedian(surface_variation(cloud, tree, snapped, l))) if len(s) else np.nan,
                "dihedral": np.nan}
@@ -105,11 +106,12 @@ def parse_rule(text: str):
     """A drop rule: terms joined by ``|`` (any), each conditions joined by ``&`` (all), each
     ``vT`` (median variation within l/2 below T), ``rA`` (that variation below A times the one
     within l: a blend reads flat at l/2 but creased at l, a true crease the same at both) or
-    ``pP`` (mean occupancy probability along the curve below P), ``hH`` and ``nN`` (the
-    pipeline's two readings, :func:`nervecore.fitting.crease_readings`: the variation where the
-    curve lies, and the largest within 2 l, below H and N; ``h0.016&n0.01`` is the pipeline's
-    default check). Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
-    keys = {"v": "v_half", "r": "ratio", "p": "conf", "n": "near", "h": "here"}
+    ``pP`` (mean occupancy probability along the curve below P), ``hH``, ``nN`` and ``cC`` (the
+    pipeline's three readings, :func:`nervecore.fitting.crease_readings`: the variation where the
+    curve lies, the largest within 2 l, and its concentration, below H, N and C) or ``gG`` (the
+    curve at least G l long); ``h0.016&n0.0067|g3&h0.03&n0.05&c0.8`` is the pipeline's default
+    check. Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
+    keys = {"v": "v_half", "r": "ratio", "p": "conf", "n": "near", "h": "here", "c": "concentration", "g": "length"}
     terms = []
     for term in text.split("|"):
         conds = []
@@ -124,9 +126,10 @@ def parse_rule(text: str):
 
 def _drops(row: dict, rule) -> bool:
     vals = {"v_half": row["v_half"], "conf": row["conf"], "near": row.get("near", np.nan),
-            "here": row.get("here", np.nan),
+            "here": row.get("here", np.nan), "concentration": row.get("concentration", np.nan),
+            "length": -row.get("length", np.nan),  # "at least G long": -length < -G
             "ratio": row["v_half"] / row["v_one"] if row["v_one"] > 0 else np.inf}
-    return any(all(vals[k] < t for k, t in conds) for conds in rule)
+    return any(all(vals[k] < (-t if k == "length" else t) for k, t in conds) for conds in rule)
 
 
 def drop_rule(rec: dict, rule):

@@ -91,3 +91,53 @@ def test_a_curve_read_on_less_than_half_its_length_is_kept():
     assert drop_flat_curves([across], cloud, IDENTITY, R, voxel=0.0) == ([across], 0)
     inside = _line([-0.45, 0.0, 0.0], [-0.25, 0.0, 0.0])  # wholly on the dense patch: read, flat, dropped
     assert drop_flat_curves([inside], cloud, IDENTITY, R, voxel=0.0) == ([], 1)
+
+
+def _bend_cloud(radius: float, angle: float, n: int = 80000, seed: int = 0):
+    """(points, (x, z) of the bend's middle line): the plane z = 0 for x < 0, a blend of
+    ``radius`` turning the surface by ``angle`` degrees (``radius`` ~0: a sharp crease), then a
+    second plane; y in [-0.8, 0.8]; sampled uniformly by area."""
+    rng = np.random.default_rng(seed)
+    a, flat = np.radians(angle), 0.6
+    arc = radius * a
+    u, y = rng.uniform(0.0, 2 * flat + arc, n), rng.uniform(-0.8, 0.8, n)
+    t = np.clip((u - flat) / max(radius, 1e-12), 0.0, a)  # angle turned so far
+    on_arc = radius * np.stack([np.sin(t), np.cos(t) - 1.0], axis=1)
+    after = np.clip(u - flat - arc, 0.0, None)[:, None] * np.array([np.cos(a), -np.sin(a)])
+    xz = np.where((u < flat)[:, None], np.stack([u - flat, np.zeros(n)], axis=1), on_arc + after)
+    middle = radius * np.array([np.sin(a / 2), np.cos(a / 2) - 1.0])
+    return np.stack([xz[:, 0], y, xz[:, 1]], axis=1), middle
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_curve_along_a_blend_goes_and_creases_of_any_angle_stay(seed):
+    blend, (x, z) = _bend_cloud(1.0 * L, 90.0, seed=seed)  # a fillet of one cube edge
+    along = _line([x, -0.4, z], [x, 0.4, z])  # 12.8 l along the fillet's middle
+    readings = crease_readings([along], blend, R)
+    assert readings[0, 1] > CHECK_DEFAULTS["near"]  # the flat rule alone would keep it ...
+    assert readings[0, 2] < 0.6  # ... but its variation grows with the ball: spread, not creased
+    assert drop_flat_curves([along], blend, IDENTITY, R) == ([], 1)
+    assert drop_flat_curves([along], blend, IDENTITY, R, blend_min_length=np.inf) == ([along], 0)
+    short = _line([x, -0.08, z], [x, 0.08, z])  # 2.6 l: too few readings to call it a blend
+    assert drop_flat_curves([short], blend, IDENTITY, R) == ([short], 0)
+    for angle in (35.0, 60.0, 90.0):  # sharp creases, shallow or not: their variation is concentrated
+        crease, (cx, cz) = _bend_cloud(1e-6, angle, seed=seed)
+        edge = _line([cx, -0.4, cz], [cx, 0.4, cz])
+        assert drop_flat_curves([edge], crease, IDENTITY, R) == ([edge], 0), angle
+        r = crease_readings([edge], crease, R, flat=np.inf, blend_here=np.inf, blend_near=np.inf)
+        assert r[0, 2] > 0.9, (angle, r)
+
+
+def test_the_blend_rule_needs_every_reading():
+    from nervecore.fitting import flat_or_blend
+
+    nan = np.nan
+    readings = np.array([[0.01, 0.02, 0.5],    # a blend: dropped
+                         [0.01, 0.02, 0.95],   # concentrated: a shallow crease, kept
+                         [0.01, 0.08, 0.5],    # a strong crease near: kept
+                         [0.05, nan, nan],     # creased where it lies: kept
+                         [0.01, 0.02, nan],    # concentration unknown: kept
+                         [0.001, 0.002, nan]])  # flat, nothing near: dropped by the flat rule
+    lengths = np.full(len(readings), 10.0)
+    assert flat_or_blend(readings, lengths).tolist() == [True, False, False, False, False, True]
+    assert flat_or_blend(readings, np.full(len(readings), 2.0)).tolist() == [False] * 5 + [True]

@@ -15,7 +15,7 @@
 """
 
 from .bspline import fit_bspline, spline_stays_near
-from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_flat_curves
+from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_flat_curves, flat_or_blend
 from .corners import corner_indices
 from .extraction import extract_curves
 from .fit import Fit, Piece
@@ -33,6 +33,7 @@ __all__ = [
     "corner_indices",
     "crease_readings",
     "drop_flat_curves",
+    "flat_or_blend",
     "extract_curves",
     "fit_arc",
     "fit_bspline",

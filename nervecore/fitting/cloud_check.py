@@ -1,5 +1,5 @@
 """Check fitted curves against the cloud: drop a curve that lies on a flat surface with no
-crease anywhere near it.
+crease anywhere near it, or on a blend whose curvature is spread out rather than creased.
 
 The network's worst spurious curves lie on smooth faces: across flat faces, on the seams of
 cylinders, beside small blends, 2 l or more from any true edge. The cloud itself says so: the
@@ -12,6 +12,18 @@ rule's angle) and 0.13 at 90. A curve is dropped when both
 * the largest variation of the cloud within ``reach`` l of it (the median along the curve) is
   below ``near``: no crease nearby, so it is not a true curve the network drew a cube off.
 
+A curve is also dropped as a blend (a fillet or another smooth, curved face the network
+mistook for an edge) when
+
+* it is at least ``blend_min_length`` l long (a median over six readings or more),
+* the variation where it lies is below ``blend_here`` and the largest within ``reach`` l below
+  ``blend_near`` (about a 50-degree crease: curved, not a strong edge), and
+* the variation is spread out: at the cloud point of largest variation within ``reach`` l,
+  the variation within l/2 is below ``blend_concentration`` times the one within
+  ``wide_radius`` l (the median along the curve). A crease reads the same at both radii
+  (about 1: its angle does not depend on the ball), a blend grows with the ball (it turns more
+  within a wider one); held-out spurious curves read a median 0.57, true ones 1.1.
+
 Readings from balls of fewer than ``min_points`` points (sparse clouds) count as unknown; a
 curve with fewer than half of its readings known is unknown, and an unknown curve is kept. Measured on the held-out synthetic split (``benchmarks/crease_indicators.py``,
 README): spurious curves (>= 2 l from the GT) read a median 0.03 within 2 l, true ones 0.13.
@@ -19,7 +31,7 @@ README): spurious curves (>= 2 l from the GT) read a median 0.03 within 2 l, tru
 
 from __future__ import annotations
 
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -28,7 +40,7 @@ from ..curves import Curve
 from ..input_policy import DEFAULT_VOXEL, voxel_representatives
 from ..metrics import resample
 
-__all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves"]
+__all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves", "flat_or_blend"]
 
 #: Options of :func:`drop_flat_curves` (lengths in cube edges l). ``near``: what a crease at
 #: the label rule's 20 degrees reads at l/2 (0.0067; 25 degrees 0.009, 30 degrees 0.012), so no
@@ -36,7 +48,11 @@ __all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves"]
 #: (``benchmarks/crease_indicators.py``, README "Checking curves against the cloud"): 0.01 gained
 #: more there (param CD -6.1 % at 32768 points against -2.7 %) but reaches the shallow true
 #: creases of a dev part at 8192 points. ``flat``: 0.016, a quarter of what true curves read
-#: where they lie (median 0.065); 0.008 drops the same curves.
+#: where they lie (median 0.065); 0.008 drops the same curves. The ``blend_*`` rule, chosen on
+#: the same split (README): its thresholds sit on a plateau (``blend_here`` 0.025-0.04,
+#: ``blend_near`` 0.05-0.06, ``blend_concentration`` 0.8-0.9 and ``blend_min_length`` 2-4 l
+#: move param CD at 32768 points by under 3 %); the length guard keeps short chords of
+#: shallow creases, whose few readings look like a blend's.
 CHECK_DEFAULTS: Dict[str, float] = {
     "enabled": True,
     "flat": 0.016,
@@ -45,6 +61,11 @@ CHECK_DEFAULTS: Dict[str, float] = {
     "radius": 0.5,
     "min_points": 6,
     "voxel": DEFAULT_VOXEL,
+    "blend_here": 0.03,
+    "blend_near": 0.05,
+    "blend_concentration": 0.8,
+    "blend_min_length": 3.0,
+    "wide_radius": 1.0,
 }
 
 
@@ -56,29 +77,41 @@ def _options(options: dict) -> dict:
 
 
 def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **options) -> np.ndarray:
-    """(len(curves), 2) float64: per grid-frame curve, the median variation where it lies and
-    (for curves flatter than ``flat``; pass ``flat=inf`` for all) the median of the largest
-    variation within ``reach`` l, NaN where unknown, on the grid-frame ``cloud`` (N, 3) thinned
-    by the input policy."""
-    from ..network.variation import cloud_variation
+    """(len(curves), 3) float64: per grid-frame curve, the median variation where it lies; for
+    curves flatter than ``flat`` or ``blend_here`` (pass ``flat=inf`` for all) the median of
+    the largest variation within ``reach`` l; and for those also below ``blend_near`` the median
+    concentration (at that largest reading's point, the variation within ``radius`` l over the
+    one within ``wide_radius`` l). NaN where unknown or not needed; on the grid-frame ``cloud``
+    (N, 3) thinned by the input policy."""
+    from ..network.variation import cloud_variation, surface_variation
 
     o = _options(options)
     l = 2.0 / resolution
-    out = np.full((len(curves), 2), np.nan)
+    out = np.full((len(curves), 3), np.nan)
     if len(cloud) == 0 or not curves:
         return out
     v, counts = cloud_variation(cloud, [o["radius"] * l], return_counts=True)
     v = np.where(counts[:, 0] >= o["min_points"], v[:, 0].astype(np.float64), np.nan)
     tree = cKDTree(cloud)
+    wide: Dict[int, float] = {}  # cloud point -> variation within wide_radius l, computed once
     for i, c in enumerate(curves):
         s = resample(c.sample(max(2, int(np.ceil(c.length / (0.25 * l))) + 1)), 0.5 * l)
-        here = v[tree.query(s)[1]]
-        out[i, 0] = _median_if_known(here)
-        if not out[i, 0] < o["flat"]:
-            continue  # only a flat curve needs the second reading
-        near = np.array([np.nanmax(v[j]) if len(j) and np.isfinite(v[j]).any() else np.nan
-                         for j in tree.query_ball_point(s, o["reach"] * l)])
+        out[i, 0] = _median_if_known(v[tree.query(s)[1]])
+        if not out[i, 0] < max(o["flat"], o["blend_here"]):
+            continue  # only a flat or blend-like curve needs the second reading
+        best = np.array([j[int(np.nanargmax(v[j]))] if len(j) and np.isfinite(v[j]).any() else -1
+                         for j in map(np.asarray, tree.query_ball_point(s, o["reach"] * l))], dtype=np.int64)
+        near = np.where(best >= 0, v[np.maximum(best, 0)], np.nan)
         out[i, 1] = _median_if_known(near)
+        if not out[i, 1] < o["blend_near"]:
+            continue
+        todo = sorted(set(best[best >= 0].tolist()) - set(wide))
+        if todo:
+            w, n = surface_variation(cloud, o["wide_radius"] * l, at=cloud[todo], tree=tree)
+            wide.update(zip(todo, np.where(n >= o["min_points"], w, np.nan).tolist()))
+        w = np.array([wide[j] if j >= 0 else np.nan for j in best.tolist()])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[i, 2] = _median_if_known(np.where(w > 0, near / w, np.nan))
     return out
 
 
@@ -102,5 +135,16 @@ def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolut
     if o["voxel"] > 0 and len(g):
         g = g[voxel_representatives(g, o["voxel"] * 2.0 / resolution)]
     readings = crease_readings(curves, g, resolution, **options)
-    drop = (readings[:, 0] < o["flat"]) & (readings[:, 1] < o["near"])  # NaN compares False: kept
+    drop = flat_or_blend(readings, np.array([c.length for c in curves]) * resolution / 2.0, o)
     return [c for c, d in zip(curves, drop) if not d], int(drop.sum())
+
+
+def flat_or_blend(readings: np.ndarray, lengths: np.ndarray, options: Optional[dict] = None) -> np.ndarray:
+    """(n,) bool: which curves the check drops, from their :func:`crease_readings` (n, 3) and
+    lengths (n,) in cube edges l; unknown (NaN) readings never drop."""
+    o = _options(options or {})
+    here, near, concentration = readings[:, 0], readings[:, 1], readings[:, 2]
+    flat = (here < o["flat"]) & (near < o["near"])  # NaN compares False: kept
+    blend = ((lengths >= o["blend_min_length"]) & (here < o["blend_here"]) & (near < o["blend_near"])
+             & (concentration < o["blend_concentration"]))
+    return flat | blend
