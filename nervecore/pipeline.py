@@ -124,7 +124,7 @@ def from_grid(
 
     With the raw cloud ``points`` (N, 3, the frame the grid was predicted from), the fitted
     curves are checked against it (:func:`nervecore.fitting.drop_flat_curves`: a curve on a
-    flat surface with no crease near it is dropped; ``check_options`` override
+    flat surface with no crease near it or along a blend is dropped; ``check_options`` override
     :data:`nervecore.fitting.CHECK_DEFAULTS`, ``{"enabled": False}`` keeps every curve)."""
     if not isinstance(grid, NerveGrid):
         raise TypeError(f"from_grid expects a NerveGrid, got {type(grid).__name__}")

@@ -107,7 +107,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "from there up (big clouds get the same curves as their subsamples)")
     p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
                    help="keep every fitted curve (by default a curve lying on a flat surface with no crease "
-                        "within 2 cube edges of it is dropped: nervecore.fitting.cloud_check)")
+                        "within 2 cube edges of it, or along a blend, is dropped: nervecore.fitting.cloud_check)")
     from ..threads import add_threads_option
 
     add_threads_option(p)

@@ -11,7 +11,7 @@
   :func:`fit_line`, :func:`fit_arc`, :func:`fit_circle` (``primitives``), :func:`fit_bspline`;
   sharp corners (``corners``). Where a fast kernel exists, ``version=`` picks it;
 - :func:`drop_flat_curves` (``cloud_check``): fitted curves checked against the point cloud,
-  those on a flat surface with no crease near them dropped.
+  those on a flat surface with no crease near them or along a blend dropped (:func:`flat_or_blend`).
 """
 
 from .bspline import fit_bspline, spline_stays_near
