@@ -88,6 +88,7 @@ def measure(shape, index: int, model, l: float, dihedral: bool, points: int = PO
                "conf": float(occ[cubes[:, 0], cubes[:, 1], cubes[:, 2]].mean()) if len(s) else np.nan,
                "here": here, "near": near, "concentration": concentration,
                "length": float(c.length * norm.scale / l),
+               "radius": float(c.params["radius"] * norm.scale / l) if c.kind in ("circle", "arc") else np.inf,
                "v_half": float(np.nanmedian(surface_variation(cloud, tree, snapped, 0.5 * l))) if len(s) else np.nan,
                "v_one": float(np.nanmedian(surface_variation(cloud, tree, snapped, l))) if len(s) else np.nan,
                "dihedral": np.nan}
@@ -109,9 +110,9 @@ def parse_rule(text: str):
     ``pP`` (mean occupancy probability along the curve below P), ``hH``, ``nN`` and ``cC`` (the
     pipeline's three readings, :func:`nervecore.fitting.crease_readings`: the variation where the
     curve lies, the largest within 2 l, and its concentration, below H, N and C) or ``gG`` (the
-    curve at least G l long); ``h0.016&n0.0067|g3&h0.03&n0.05&c0.8`` is the pipeline's default
-    check. Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
-    keys = {"v": "v_half", "r": "ratio", "p": "conf", "n": "near", "h": "here", "c": "concentration", "g": "length"}
+    curve at least G l long) and ``bB`` (a circle's or an arc's radius at least B l; other kinds
+    always); ``h0.016&n0.0067|g3&b2&h0.03&n0.05&c0.8`` is the pipeline's default check. Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
+    keys = {"v": "v_half", "r": "ratio", "p": "conf", "n": "near", "h": "here", "c": "concentration", "g": "length", "b": "radius"}
     terms = []
     for term in text.split("|"):
         conds = []
@@ -128,8 +129,9 @@ def _drops(row: dict, rule) -> bool:
     vals = {"v_half": row["v_half"], "conf": row["conf"], "near": row.get("near", np.nan),
             "here": row.get("here", np.nan), "concentration": row.get("concentration", np.nan),
             "length": -row.get("length", np.nan),  # "at least G long": -length < -G
+            "radius": -row.get("radius", np.inf),
             "ratio": row["v_half"] / row["v_one"] if row["v_one"] > 0 else np.inf}
-    return any(all(vals[k] < (-t if k == "length" else t) for k, t in conds) for conds in rule)
+    return any(all(vals[k] < (-t if k in ("length", "radius") else t) for k, t in conds) for conds in rule)
 
 
 def drop_rule(rec: dict, rule):

@@ -141,3 +141,20 @@ def test_the_blend_rule_needs_every_reading():
     lengths = np.full(len(readings), 10.0)
     assert flat_or_blend(readings, lengths).tolist() == [True, False, False, False, False, True]
     assert flat_or_blend(readings, np.full(len(readings), 2.0)).tolist() == [False] * 5 + [True]
+    tight = np.full(len(readings), 1.5)  # circles of radius 1.5 l: the wide ball holds their own bend
+    assert flat_or_blend(readings, lengths, radii=tight).tolist() == [False] * 5 + [True]
+    assert flat_or_blend(readings, lengths, radii=np.full(len(readings), 2.5))[0]
+
+
+def test_a_small_circle_is_not_read_as_a_blend():
+    from nervecore.curves import Curve
+
+    rim = Curve.circle(np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.5 * L, np.array([1.0, 0.0, 0.0]))
+    line = _line([-0.3, 0.0, 0.0], [0.3, 0.0, 0.0])
+    blend_like = np.array([[0.01, 0.02, 0.5]] * 2)
+    # the readings are what decide; here both curves get the same, the rim's radius keeps it
+    from unittest import mock
+
+    with mock.patch("nervecore.fitting.cloud_check.crease_readings", return_value=blend_like):
+        kept, dropped = drop_flat_curves([rim, line], _box_cloud(n=2000), IDENTITY, R)
+    assert dropped == 1 and kept == [rim]

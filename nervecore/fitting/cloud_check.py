@@ -15,7 +15,10 @@ rule's angle) and 0.13 at 90. A curve is dropped when both
 A curve is also dropped as a blend (a fillet or another smooth, curved face the network
 mistook for an edge) when
 
-* it is at least ``blend_min_length`` l long (a median over six readings or more),
+* it is at least ``blend_min_length`` l long (a median over six readings or more) and, if a
+  circle or an arc, of radius ``blend_min_radius`` l or more (on a tighter bend the ball of
+  ``wide_radius`` holds the curve's own turn - a small hole's far side - and the test below
+  would read any rim as spread out),
 * the variation where it lies is below ``blend_here`` and the largest within ``reach`` l below
   ``blend_near`` (about a 50-degree crease: curved, not a strong edge), and
 * the variation is spread out: at the cloud point of largest variation within ``reach`` l,
@@ -65,6 +68,7 @@ CHECK_DEFAULTS: Dict[str, float] = {
     "blend_near": 0.05,
     "blend_concentration": 0.8,
     "blend_min_length": 3.0,
+    "blend_min_radius": 2.0,
     "wide_radius": 1.0,
 }
 
@@ -135,16 +139,22 @@ def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolut
     if o["voxel"] > 0 and len(g):
         g = g[voxel_representatives(g, o["voxel"] * 2.0 / resolution)]
     readings = crease_readings(curves, g, resolution, **options)
-    drop = flat_or_blend(readings, np.array([c.length for c in curves]) * resolution / 2.0, o)
+    per_l = resolution / 2.0
+    lengths = np.array([c.length for c in curves]) * per_l
+    radii = np.array([c.params["radius"] if c.kind in ("circle", "arc") else np.inf for c in curves]) * per_l
+    drop = flat_or_blend(readings, lengths, o, radii=radii)
     return [c for c, d in zip(curves, drop) if not d], int(drop.sum())
 
 
-def flat_or_blend(readings: np.ndarray, lengths: np.ndarray, options: Optional[dict] = None) -> np.ndarray:
-    """(n,) bool: which curves the check drops, from their :func:`crease_readings` (n, 3) and
-    lengths (n,) in cube edges l; unknown (NaN) readings never drop."""
+def flat_or_blend(readings: np.ndarray, lengths: np.ndarray, options: Optional[dict] = None,
+                  radii: Optional[np.ndarray] = None) -> np.ndarray:
+    """(n,) bool: which curves the check drops, from their :func:`crease_readings` (n, 3),
+    lengths (n,) and radii (n,; circles and arcs, inf for other kinds, the default) in cube
+    edges l; unknown (NaN) readings never drop."""
     o = _options(options or {})
     here, near, concentration = readings[:, 0], readings[:, 1], readings[:, 2]
+    radii = np.full(len(readings), np.inf) if radii is None else np.asarray(radii, dtype=np.float64)
     flat = (here < o["flat"]) & (near < o["near"])  # NaN compares False: kept
-    blend = ((lengths >= o["blend_min_length"]) & (here < o["blend_here"]) & (near < o["blend_near"])
-             & (concentration < o["blend_concentration"]))
+    blend = ((lengths >= o["blend_min_length"]) & (radii >= o["blend_min_radius"]) & (here < o["blend_here"])
+             & (near < o["blend_near"]) & (concentration < o["blend_concentration"]))
     return flat | blend
