@@ -66,8 +66,10 @@ def parse_row(row: str) -> Tuple[int | None, float]:
     return int(row), 0.0
 
 
-def cached_grids(model, weights_tag: str, shapes, row: str, cache: Path | None) -> List[Tuple]:
-    """(shape, points, grid) of every shape at ``row``; grids cached as ``.npz`` per shape."""
+def cached_grids(model, weights_tag: str, shapes, row: str, cache: Path | None,
+                 recover: dict | None = None) -> List[Tuple]:
+    """(shape, points, grid) of every shape at ``row``; grids cached as ``.npz`` per shape
+    (``weights_tag`` must tell the ``recover`` options apart)."""
     n_points, noise = parse_row(row)
     out = []
     for i, s in enumerate(shapes):
@@ -76,7 +78,7 @@ def cached_grids(model, weights_tag: str, shapes, row: str, cache: Path | None) 
         if path is not None and path.is_file():
             grid = NerveGrid.load(path)
         else:
-            grid = model.predict(pts)
+            grid = model.predict(pts, recover=recover)
             if path is not None:
                 grid.save(path)
         out.append((s, pts, grid))
@@ -93,18 +95,20 @@ def main(argv=None) -> int:
     ap.add_argument("--rows", nargs="+", default=["32768"], help="point counts and/or noiseX (default 32768)")
     ap.add_argument("--variants", nargs="+", default=["default"])
     ap.add_argument("--limit", type=int, default=None, help="the first N shapes only")
+    ap.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
+                    help="predict with the plain occupancy threshold (nervecore.network.recovery off)")
     args = ap.parse_args(argv)
     variants = [parse_variant(v) for v in args.variants]
     model = nervecore.load_model("torch", weights=args.weights)
     wpath = Path(args.weights) if args.weights else default_weights_path(32)
-    tag = hashlib.sha1(wpath.read_bytes()).hexdigest()[:10]
+    tag = hashlib.sha1(wpath.read_bytes()).hexdigest()[:10] + ("r" if args.crease_recovery else "")  # cache key
     cache = Path(args.cache) if args.cache else None
     if cache:
         cache.mkdir(parents=True, exist_ok=True)
     shapes = load(Path(args.data), args.limit)  # synthetic_split.py's shapes, in its order (the same seeds)
     print(f"# post-processing variants on {len(shapes)} shapes of {args.data}, weights {wpath.name} ({tag})")
     for row in args.rows:
-        items = cached_grids(model, tag, shapes, row, cache)
+        items = cached_grids(model, tag, shapes, row, cache, None if args.crease_recovery else {"enabled": False})
         print(f"\n## row {row}\n")
         print("| variant | PWL CD | param CD mean / median | worst param CD | param HD | F1 | param CD > 0.01 | param - PWL (mean) |")
         print("|---|---|---|---|---|---|---|---|")

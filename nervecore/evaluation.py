@@ -88,14 +88,17 @@ def perturb(points: np.ndarray, resolution: int, noise: float = 0.0, n_points: O
 Predictor = Callable[[np.ndarray, List[np.ndarray]], NerveGrid]
 
 
-def network_predictor(model, tta: int | str = "auto") -> Predictor:
+def network_predictor(model, tta: int | str = "auto", recover: Optional[dict] = None) -> Predictor:
     """``predict(points, curves)`` of a trained model (the curves are not looked at);
     ``tta`` > 1 averages that many symmetric copies (``Model.predict(points, tta=K)``),
-    ``"auto"`` decides per cloud by its size (:func:`nervecore.network.resolve_tta`)."""
+    ``"auto"`` decides per cloud by its size (:func:`nervecore.network.resolve_tta`);
+    ``recover``: the crease recovery's options (``Model.predict``)."""
     from .network import resolve_tta
+    from .network.recovery import recovery_options
 
     resolve_tta(tta, 0)  # a bad value fails here, not at the first shape
-    return lambda points, curves: model.predict(points, tta=tta)
+    recovery_options(recover)  # and so does an unknown recovery option
+    return lambda points, curves: model.predict(points, tta=tta, recover=recover)
 
 
 def teacher_forced_grid(model, points, curves) -> NerveGrid:

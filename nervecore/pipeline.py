@@ -160,6 +160,7 @@ def extract(
     curve_options: Optional[dict] = None,
     tta: int | str = "auto",
     check_options: Optional[dict] = None,
+    recover: Optional[dict] = None,
 ) -> Result:
     """Sharp feature curves of a raw point cloud (N, 3) in any frame.
 
@@ -169,6 +170,8 @@ def extract(
     (``Model.predict(points, tta=K)``; 1 = off); ``"auto"`` (the default) is 1 below 131072
     points and 4 from there up (:func:`nervecore.network.resolve_tta`). The curves are checked
     against the cloud (:func:`from_grid`; ``check_options={"enabled": False}`` skips it).
+    ``recover``: options of the network's crease recovery (``Model.predict``;
+    ``{"enabled": False}`` gives the plain occupancy threshold).
     """
     from .network import check_points, load_model, resolve_tta
     from .grid import check_scale
@@ -180,7 +183,7 @@ def extract(
         model = load_model(backend, weights)
     check_scale(pts, model.resolution)
     t1 = time.perf_counter()
-    grid = model.predict(pts, tta=k)
+    grid = model.predict(pts, tta=k, recover=recover)
     t2 = time.perf_counter()
     result = from_grid(grid, refine_options, curve_options, pts, check_options)
     result.timings.update({"load_model": t1 - t0, "predict": t2 - t1})

@@ -102,7 +102,10 @@ def test_predict_shapes_and_masks():
     assert np.array_equal(out.mask_e, out.occupancy_prob >= 0.5)
     assert np.all(out.orientation_prob[~out.mask_e] == 0) and np.all(out.points[~out.mask_e] == 0)
     assert np.all(np.abs(out.points) <= 1)
-    assert np.array_equal(g.occupancy, out.mask_e & x.mask_o)
+    plain = model.predict(shape.points, recover={"enabled": False})
+    assert np.array_equal(plain.occupancy, out.mask_e & x.mask_o)
+    assert not (plain.occupancy & ~g.occupancy).any()  # crease recovery only adds cubes
+    assert np.all(g.occupancy_prob[g.occupancy & ~plain.occupancy] >= 0.3)
     assert np.allclose(g.transform.center, [1.0, 0.5, 0.5]) and np.isclose(g.transform.scale, 0.9)
     m = np.zeros((r, r, r), bool)
     m[8, 8, 8] = True

@@ -135,7 +135,7 @@ def test_auto_tta_averages_big_clouds_only(monkeypatch):
     model = create_model("numpy", resolution=8, width=4)
     seen = []
     real = type(model)._forward_tta
-    monkeypatch.setattr(type(model), "_forward_tta", lambda self, i, nn, k: seen.append(k) or real(self, i, nn, k))
+    monkeypatch.setattr(type(model), "_forward_tta", lambda self, i, nn, k, **kw: seen.append(k) or real(self, i, nn, k, **kw))
     monkeypatch.setattr("nervecore.network.base.AUTO_TTA_POINTS", 3000)  # small clouds stand in for big ones
     pts = box_shape(4000, seed=1).points
     model.predict(pts[:2999])

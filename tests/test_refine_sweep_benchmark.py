@@ -40,7 +40,7 @@ def test_grids_are_predicted_once_and_read_back_from_the_cache(tmp_path):
     class Model:
         resolution = 16
 
-        def predict(self, points):
+        def predict(self, points, recover=None):
             calls.append(len(points))
             return grid
 

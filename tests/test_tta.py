@@ -107,7 +107,7 @@ def test_tta_2_is_the_mean_of_the_original_and_the_flipped_copy(model, cloud):
     ori = np.where(mask_e[..., None], (o0.orientation_prob + back[1]) / 2, 0.0)
     local = np.where(mask_e[..., None], (o0.points + back[2]) / 2, 0.0)
 
-    grid = model.predict(cloud, tta=2)
+    grid = model.predict(cloud, tta=2, recover={"enabled": False})  # the plain threshold (recovery: below)
     assert mask_e.sum() > 50 and np.array_equal(grid.occupancy, mask_e)
     got_occ, got_ori, got_local = _dense(grid)
     assert np.abs(got_occ - occ).max() < 1e-6

@@ -64,6 +64,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
                    help="score every fitted curve, without the check against the cloud that nervecore extract "
                         "applies (nervecore.fitting.cloud_check)")
+    p.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
+                   help="the network's plain occupancy threshold, without the crease recovery that nervecore "
+                        "extract applies (nervecore.network.recovery)")
     p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
                    "(shapes without one: unknown)")
     p.add_argument("--worst", type=int, default=5, metavar="N",
@@ -127,7 +130,8 @@ def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging)
         import nervecore
 
         model = nervecore.load_model(args.backend, args.weights)
-        resolution, predict, label = (model.resolution, network_predictor(model, tta=args.tta),
+        recover = None if args.crease_recovery else {"enabled": False}
+        resolution, predict, label = (model.resolution, network_predictor(model, tta=args.tta, recover=recover),
                                       f"{args.backend} {model.resolution}^3")
         if args.tta != "auto" and args.tta > 1:
             label += f" tta{args.tta}"

@@ -108,6 +108,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
                    help="keep every fitted curve (by default a curve lying on a flat surface with no crease "
                         "within 2 cube edges of it, or along a blend, is dropped: nervecore.fitting.cloud_check)")
+    p.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
+                   help="occupy only the cubes the network is sure of (by default cubes of occupancy 0.3-0.5 "
+                        "whose points read as a crease are kept too: nervecore.network.recovery)")
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -185,6 +188,7 @@ class Options:
     threads: Optional[int]
     verbosity: int
     cloud_check: bool = True
+    crease_recovery: bool = True
 
 
 def _is_glob(spec: str) -> bool:
@@ -319,7 +323,8 @@ def options_of(args: argparse.Namespace, fmt: str) -> Options:
                    mesh_points=args.mesh_points, tta=args.tta, force=args.force, backend=args.backend,
                    weights=None if args.weights is None else str(args.weights),
                    threads=getattr(args, "threads", None), verbosity=_verbosity(args),
-                   cloud_check=getattr(args, "cloud_check", True))
+                   cloud_check=getattr(args, "cloud_check", True),
+                   crease_recovery=getattr(args, "crease_recovery", True))
 
 
 # ---------------------------------------------------------------------- one input
@@ -348,7 +353,8 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
                "curve F1 on the held-out split); consider --resolution 32")
     t1 = time.perf_counter()
     try:
-        result = extract(points, model=model, tta=opt.tta, check_options=None if opt.cloud_check else {"enabled": False})
+        result = extract(points, model=model, tta=opt.tta, check_options=None if opt.cloud_check else {"enabled": False},
+                         recover=None if opt.crease_recovery else {"enabled": False})
     except ValueError as exc:
         raise ValueError(exc if str(exc).startswith(str(job.input)) else f"{job.input}: {exc}") from None
     t2 = time.perf_counter()

@@ -133,9 +133,11 @@ class Model(Training):
         pass
 
     # -- the forward flow ----------------------------------------------------------------
-    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
+    def _forward(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None,
+                 recover: Optional[dict] = None) -> NetworkOutputs:
         """The network on prepared inputs: occupancy on M_o; orientation and point on ``mask_e``
-        (None: the cubes whose occupancy probability reaches ``config.threshold``)."""
+        (None: the cubes whose occupancy probability reaches ``config.threshold``, and with
+        ``recover`` options those :func:`nervecore.network.recovery.recovered_cubes` adds)."""
         r = inputs.resolution
         with self._inference():
             f_occ, f_ori, f_pnt = self._encode(inputs)
@@ -144,6 +146,8 @@ class Model(Training):
             occ_prob[flat_o] = self._decode_occupancy(f_occ, flat_o)
             if mask_e is None:
                 mask_e = (occ_prob >= self.config.threshold).reshape(r, r, r)
+                if recover is not None:
+                    mask_e = mask_e | self._recovered(occ_prob.reshape(r, r, r), inputs, recover)
             mask_e = check_mask(mask_e, r, "mask_e")
             flat_e = np.flatnonzero(mask_e)
             ori_prob = np.zeros((r**3, 3), dtype=np.float32)
@@ -156,6 +160,13 @@ class Model(Training):
             points=points.reshape(r, r, r, 3),
             mask_e=mask_e,
         )
+
+    def _recovered(self, occupancy_prob: np.ndarray, inputs: NetworkInputs, recover: dict) -> np.ndarray:
+        """(r, r, r) bool: the cubes crease recovery adds (:mod:`nervecore.network.recovery`)."""
+        from .recovery import recovered_cubes
+
+        return recovered_cubes(occupancy_prob, inputs.points, inputs.cube, inputs.mask_o, self.config.threshold,
+                               **recover)
 
     def predict_inputs(self, inputs: NetworkInputs, mask_e: Optional[np.ndarray] = None) -> NetworkOutputs:
         """Raw dense outputs for prepared inputs (``mask_e`` None = predicted occupancy)."""
@@ -173,7 +184,7 @@ class Model(Training):
     def set_weights(self, weights: Dict[str, np.ndarray]) -> None:
         self._set_weights(check_weights(weights, self.config, "set_weights"))
 
-    def predict(self, points, tta: int | str = "auto") -> NerveGrid:
+    def predict(self, points, tta: int | str = "auto", recover: Optional[dict] = None) -> NerveGrid:
         """Predict the NerVE grid of a raw point cloud (N, 3) in any frame.
 
         The cloud is normalised internally; the grid is in grid coordinates and its
@@ -191,15 +202,27 @@ class Model(Training):
         threshold and the grid is built from the averages as in the plain prediction. With
         K = 48 (the whole group) the prediction is equivariant: predicting ``P`` applied to the
         cloud gives ``P`` applied to the grid. Costs about K network passes.
+
+        ``recover``: options of the crease recovery (:mod:`nervecore.network.recovery`, on by
+        default: M_o cubes of occupancy 0.3-0.5 whose points read as a crease are occupied too,
+        decoded like the others; ``{"enabled": False}`` gives the plain threshold). With
+        ``tta`` it acts on the averaged occupancy.
         """
+        from .recovery import recovery_options
+
+        rec = recovery_options(recover)
+        rec = rec if rec["enabled"] else None
         k = resolve_tta(tta, len(points) if hasattr(points, "__len__") else 0)
         if k == 1:
             inputs = prepare_inputs(points, self.config)
-            return outputs_to_grid(self._forward(inputs), inputs, self.config.threshold)
-        inputs, nn = _prepare(points, self.config)
-        return outputs_to_grid(self._forward_tta(inputs, nn, k), inputs, self.config.threshold)
+            out = self._forward(inputs, recover=rec)
+        else:
+            inputs, nn = _prepare(points, self.config)
+            out = self._forward_tta(inputs, nn, k, recover=rec)
+        return outputs_to_grid(out, inputs, self.config.threshold, occupied=out.mask_e)
 
-    def _forward_tta(self, inputs: NetworkInputs, nn: np.ndarray, k: int) -> NetworkOutputs:
+    def _forward_tta(self, inputs: NetworkInputs, nn: np.ndarray, k: int,
+                     recover: Optional[dict] = None) -> NetworkOutputs:
         """The averaged dense outputs of the first ``k`` symmetric copies (see :meth:`predict`)."""
         from ..symmetry import apply_to_cubes, apply_to_grid_arrays, invert, signed_permutations
 
@@ -221,6 +244,8 @@ class Model(Training):
             local += p
         occ = np.where(inputs.mask_o, occ / k, 0.0)
         mask_e = occ >= self.config.threshold
+        if recover is not None:
+            mask_e = mask_e | self._recovered(occ, inputs, recover)
         ori = np.where(mask_e[..., None], ori / k, 0.0)
         local = np.where(mask_e[..., None], local / k, 0.0)
         return NetworkOutputs(occupancy_prob=occ, orientation_prob=ori, points=local, mask_e=mask_e)

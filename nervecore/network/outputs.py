@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -26,10 +27,13 @@ class NetworkOutputs:
 
 
 
-def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: float) -> NerveGrid:
+def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: float,
+                    occupied: Optional[np.ndarray] = None) -> NerveGrid:
     """Dense network outputs -> a valid :class:`NerveGrid` (grid frame, carrying the transform).
 
-    Occupancy = prob >= threshold inside M_o; a face flag needs prob >= threshold and both
+    Occupancy = prob >= threshold inside M_o, or the (r, r, r) ``occupied`` mask inside M_o
+    when given (e.g. the M_e of a prediction with crease recovery: cubes below the threshold
+    whose orientation and point were decoded); a face flag needs prob >= threshold and both
     of its cubes occupied; points of occupied cubes are mapped from cube-local coordinates
     (unoccupied cubes hold zeros).
     """
@@ -38,7 +42,7 @@ def outputs_to_grid(outputs: NetworkOutputs, inputs: NetworkInputs, threshold: f
     ori_p = np.asarray(outputs.orientation_prob, dtype=np.float64).reshape(r, r, r, 3)
     local = np.asarray(outputs.points, dtype=np.float64).reshape(r, r, r, 3)
     occ_p = np.where(inputs.mask_o, occ_p, 0.0)
-    occ = occ_p >= threshold
+    occ = occ_p >= threshold if occupied is None else check_mask(occupied, r, "occupied") & inputs.mask_o
     ori = (ori_p >= threshold) & occ[..., None] & lower_neighbour_occupied(occ)
     grid = NerveGrid.empty(r)
     grid.occupancy = occ

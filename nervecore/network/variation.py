@@ -21,7 +21,7 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["surface_variation", "cloud_variation"]
+__all__ = ["surface_variation", "cloud_variation", "variation_at"]
 
 
 def _smallest_eigenvalue(cov: np.ndarray) -> np.ndarray:
@@ -107,3 +107,37 @@ def cloud_variation(cloud: np.ndarray, radii: Sequence[float], return_counts: bo
         out[:, c] = _variation_of_moments(sums[:, 0], sums[:, 1:4], s2)
         counts[:, c] = np.rint(sums[:, 0]).astype(np.int64)
     return (out, counts) if return_counts else out
+
+
+def variation_at(cloud: np.ndarray, at: np.ndarray, radii: Sequence[float], tree: Optional[cKDTree] = None):
+    """((m, len(radii)) float64 surface variation, (m, len(radii)) int64 ball counts) of the
+    ``cloud`` (N, 3) points within each of ``radii`` of the cloud points ``at`` (m,) indices,
+    as :func:`surface_variation` with ``at=cloud[at]`` computes them (the fast path beside it:
+    one sparse distance query per radius and the balls' raw moments at once, as
+    :func:`cloud_variation` does for every point; for a few thousand query points of a big
+    cloud)."""
+    from scipy.sparse import coo_matrix
+
+    cloud = np.asarray(cloud, dtype=np.float64)
+    at = np.asarray(at, dtype=np.int64)
+    m = len(at)
+    out = np.zeros((m, len(radii)))
+    counts = np.zeros((m, len(radii)), dtype=np.int64)
+    if m == 0 or len(cloud) == 0:
+        return out, counts
+    centre = cloud[at].mean(axis=0)
+    x = cloud - centre
+    upper = np.triu_indices(3)
+    moments = np.concatenate([np.ones((len(x), 1)), x, (x[:, :, None] * x[:, None, :])[:, upper[0], upper[1]]], axis=1)
+    tree = cKDTree(cloud) if tree is None else tree
+    queries = cKDTree(cloud[at])
+    for c, radius in enumerate(radii):
+        pairs = queries.sparse_distance_matrix(tree, float(radius), output_type="ndarray")
+        a = coo_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(m, len(x)))
+        sums = a @ moments
+        s2 = np.empty((m, 3, 3))
+        s2[:, upper[0], upper[1]] = sums[:, 4:]
+        s2[:, upper[1], upper[0]] = sums[:, 4:]
+        counts[:, c] = np.rint(sums[:, 0]).astype(np.int64)
+        out[:, c] = np.where(counts[:, c] >= 2, _variation_of_moments(sums[:, 0], sums[:, 1:4], s2), 0.0)
+    return out, counts
