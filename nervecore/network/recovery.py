@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Dict, Optional
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .variation import variation_at
 
@@ -74,16 +75,19 @@ def recovered_cubes(occupancy_prob: np.ndarray, points: np.ndarray, cube: np.nda
     if len(at) == 0:
         return out
     l = 2.0 / r
-    if cloud_noise(points, o["radius"] * l, int(o["noise_samples"]), int(o["min_points"])) > o["max_noise"]:
-        return out
-    v, counts = variation_at(points, at, [o["radius"] * l, o["wide_radius"] * l])
+    tree = cKDTree(points)
+    v, counts = variation_at(points, at, [o["radius"] * l, o["wide_radius"] * l], tree=tree)
     known = (counts >= o["min_points"]).all(axis=1)
     creased = known & (v[:, 0] >= o["variation"]) & (v[:, 0] >= o["concentration"] * v[:, 1])
+    if not creased.any() or cloud_noise(points, o["radius"] * l, int(o["noise_samples"]), int(o["min_points"]),
+                                        tree=tree) > o["max_noise"]:
+        return out
     out.ravel()[cube[at[creased]]] = True
     return out
 
 
-def cloud_noise(points: np.ndarray, radius: float, samples: int = 1000, min_points: int = 6) -> float:
+def cloud_noise(points: np.ndarray, radius: float, samples: int = 1000, min_points: int = 6,
+                tree: Optional[cKDTree] = None) -> float:
     """The median surface variation within ``radius`` of up to ``samples`` evenly spread points
     of the (N, 3) cloud (balls of ``min_points`` or more; 0 when none is): about 0 for clean
     samples of a CAD surface, whose points lie mostly on smooth faces, 0.1 and more for noise."""
@@ -91,6 +95,6 @@ def cloud_noise(points: np.ndarray, radius: float, samples: int = 1000, min_poin
     if n == 0:
         return 0.0
     at = np.unique(np.linspace(0, n - 1, min(samples, n)).astype(np.int64))
-    v, counts = variation_at(points, at, [radius])
+    v, counts = variation_at(points, at, [radius], tree=tree)
     v = v[counts[:, 0] >= min_points, 0]
     return float(np.median(v)) if len(v) else 0.0
