@@ -15,7 +15,7 @@ variation of 0.13 within l/2, clean CAD samples 0.0000-0.0002), so recovery is s
 median variation of ``noise_samples`` evenly spread points exceeds ``max_noise``.
 
 Chosen on the held-out synthetic split (README, "Crease recovery"): at 32768 points param CD
-0.00552 -> 0.00514, median 0.00085 -> 0.00075, HD 0.148 -> 0.145.
+0.00552 -> 0.00522, median 0.00085 -> 0.00075, HD 0.148 -> 0.144.
 """
 
 from __future__ import annotations
