@@ -78,9 +78,9 @@ def test_only_the_band_below_the_models_threshold_counts():
 
 def test_a_noisy_cloud_recovers_nothing():
     clean, cube, mask_o = _box(60000)
-    assert cloud_noise(clean, 0.5 * L) < 1e-3
+    assert cloud_noise(clean) < 1e-3
     noisy, cube_n, mask_n = _box(60000, noise=0.25)
-    assert cloud_noise(noisy, 0.5 * L) > RECOVERY_DEFAULTS["max_noise"]
+    assert cloud_noise(noisy) > RECOVERY_DEFAULTS["max_noise"]
     assert not recovered_cubes(np.where(mask_n, 0.4, 0.0), noisy, cube_n, mask_n, 0.5).any()
     # without the guard its flat faces would read as creases
     assert recovered_cubes(np.where(mask_n, 0.4, 0.0), noisy, cube_n, mask_n, 0.5, max_noise=1.0).sum() > 50
@@ -133,3 +133,43 @@ def test_balls_of_too_few_points_are_unknown():
     opts = dict(max_noise=1.0)
     assert not recovered_cubes(occ, pts, cube, mask_o, 0.5, **opts).any()
     assert recovered_cubes(occ, pts, cube, mask_o, 0.5, min_points=4, **opts).any()
+
+
+def test_a_thin_sheet_is_not_noise():
+    """A sheet 0.4 l thick: every ball of l/2 holds both faces, its nearest points do not."""
+    rng = np.random.default_rng(6)
+    xy = rng.uniform(-0.6, 0.6, (60000, 2))
+    z = np.where(rng.integers(0, 2, 60000) == 1, 0.2 * L, -0.2 * L)
+    sheet = np.column_stack([xy, z])
+    sheet = sheet[voxel_representatives(sheet, 0.25 * L)]
+    ball, _ = surface_variation(sheet, 0.5 * L, at=sheet[::50])
+    assert np.median(ball) > RECOVERY_DEFAULTS["max_noise"]  # what a radius-based guard would see
+    assert cloud_noise(sheet) < 1e-3
+    noisy = sheet + rng.normal(0.0, 0.1 * L, sheet.shape)
+    assert cloud_noise(noisy) > RECOVERY_DEFAULTS["max_noise"]
+
+
+@pytest.mark.parametrize("flag", [[], ["--no-crease-recovery"]])
+def test_the_commands_pass_the_switch_on(tmp_path, flag, monkeypatch):
+    pytest.importorskip("torch")
+    import nervecore.evaluation
+    import nervecore.pipeline
+    from nervecore.cli import main
+    from nervecore.network import create_model
+
+    weights = create_model("torch", resolution=16, width=8, seed=3).save(tmp_path / "tiny.npz")
+    shape = box_shape(3000, seed=2)
+    src = tmp_path / "part.xyz"
+    np.savetxt(src, shape.points)
+    seen = []
+    real_extract, real_predictor = nervecore.pipeline.extract, nervecore.evaluation.network_predictor
+    monkeypatch.setattr(nervecore.pipeline, "extract", lambda *a, **kw: seen.append(kw["recover"]) or real_extract(*a, **kw))
+    monkeypatch.setattr(nervecore.evaluation, "network_predictor",
+                        lambda *a, **kw: seen.append(kw["recover"]) or real_predictor(*a, **kw))
+    assert main(["extract", str(src), "-o", str(tmp_path / "part.json"), "--weights", str(weights), "-q"] + flag) == 0
+    data = tmp_path / "shapes"
+    data.mkdir()
+    curves = np.stack([c[np.linspace(0, len(c) - 1, 64).round().astype(int)] for c in shape.curves])
+    np.savez(data / "box.npz", points=shape.points, curves=curves.astype(np.float32))
+    assert main(["eval", str(data), "--weights", str(weights), "-q"] + flag) == 0
+    assert seen == ([None, None] if not flag else [{"enabled": False}] * 2)

@@ -12,7 +12,8 @@ of at least ``variation`` within ``radius`` l and at least ``concentration`` tim
 from the network's decoders as for any occupied cube; its occupancy probability is left as
 predicted. A noisy cloud reads as creased everywhere (Gaussian noise of l/4 gives a median
 variation of 0.13 within l/2, clean CAD samples 0.0000-0.0002), so recovery is skipped when the
-median variation of ``noise_samples`` evenly spread points exceeds ``max_noise``.
+median variation of the ``min_points`` nearest points of ``noise_samples`` evenly spread points
+(:func:`cloud_noise`) exceeds ``max_noise``.
 
 Chosen on the held-out synthetic split (README, "Crease recovery"): at 32768 points param CD
 0.00552 -> 0.00522, median 0.00085 -> 0.00075, HD 0.148 -> 0.144.
@@ -79,22 +80,28 @@ def recovered_cubes(occupancy_prob: np.ndarray, points: np.ndarray, cube: np.nda
     v, counts = variation_at(points, at, [o["radius"] * l, o["wide_radius"] * l], tree=tree)
     known = (counts >= o["min_points"]).all(axis=1)
     creased = known & (v[:, 0] >= o["variation"]) & (v[:, 0] >= o["concentration"] * v[:, 1])
-    if not creased.any() or cloud_noise(points, o["radius"] * l, int(o["noise_samples"]), int(o["min_points"]),
-                                        tree=tree) > o["max_noise"]:
+    if not creased.any() or cloud_noise(points, int(o["noise_samples"]), int(o["min_points"]), tree=tree) > o["max_noise"]:
         return out
     out.ravel()[cube[at[creased]]] = True
     return out
 
 
-def cloud_noise(points: np.ndarray, radius: float, samples: int = 1000, min_points: int = 6,
-                tree: Optional[cKDTree] = None) -> float:
-    """The median surface variation within ``radius`` of up to ``samples`` evenly spread points
-    of the (N, 3) cloud (balls of ``min_points`` or more; 0 when none is): about 0 for clean
-    samples of a CAD surface, whose points lie mostly on smooth faces, 0.1 and more for noise."""
-    n = len(points)
-    if n == 0:
+def cloud_noise(points: np.ndarray, samples: int = 1000, k: int = 6, tree: Optional[cKDTree] = None) -> float:
+    """The median surface variation of the ``k`` nearest points (itself included) of up to
+    ``samples`` evenly spread points of the (N, 3) cloud: about 0 for clean samples of a CAD
+    surface, whose points lie mostly on smooth faces, and 0.04 or more for Gaussian noise of
+    0.1 l and up (0.08 at l/4). The smallest neighbourhood that defines a plane, so a thin sheet,
+    whose balls of l/2 hold both faces, still reads as clean (5 of the split's 7 sheets and
+    perforated plates under l/2 thick: 0.0000)."""
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    if n < k:
         return 0.0
     at = np.unique(np.linspace(0, n - 1, min(samples, n)).astype(np.int64))
-    v, counts = variation_at(points, at, [radius], tree=tree)
-    v = v[counts[:, 0] >= min_points, 0]
-    return float(np.median(v)) if len(v) else 0.0
+    tree = cKDTree(pts) if tree is None else tree
+    _, nn = tree.query(pts[at], k)
+    x = pts[nn] - pts[nn].mean(axis=1, keepdims=True)
+    ev = np.linalg.eigvalsh(np.einsum("mki,mkj->mij", x, x))
+    total = ev.sum(axis=1)
+    v = np.where(total > 1e-30, np.clip(ev[:, 0], 0.0, None) / np.maximum(total, 1e-30), 0.0)
+    return float(np.median(v))
