@@ -16,7 +16,7 @@ median variation of the ``min_points`` nearest points of ``noise_samples`` evenl
 (:func:`cloud_noise`) exceeds ``max_noise``.
 
 Chosen on the held-out synthetic split (README, "Crease recovery"): at 32768 points param CD
-0.00552 -> 0.00522, median 0.00085 -> 0.00075, HD 0.148 -> 0.144.
+0.00552 -> 0.00514, median 0.00085 -> 0.00075, HD 0.148 -> 0.145.
 """
 
 from __future__ import annotations
