@@ -42,6 +42,7 @@ from scipy.spatial import cKDTree
 from ..curves import Curve
 from ..input_policy import DEFAULT_VOXEL, voxel_representatives
 from ..metrics import resample
+from ..option_maps import with_defaults
 
 __all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves", "flat_or_blend"]
 
@@ -74,10 +75,7 @@ CHECK_DEFAULTS: Dict[str, float] = {
 
 
 def _options(options: dict) -> dict:
-    unknown = sorted(set(options) - set(CHECK_DEFAULTS))
-    if unknown:
-        raise ValueError(f"cloud check: unknown option(s) {', '.join(unknown)}; known: {', '.join(sorted(CHECK_DEFAULTS))}")
-    return {**CHECK_DEFAULTS, **options}
+    return with_defaults(CHECK_DEFAULTS, options, "cloud check")
 
 
 def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **options) -> np.ndarray:

@@ -26,6 +26,7 @@ from typing import Dict, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..option_maps import with_defaults
 from .variation import variation_at
 
 __all__ = ["RECOVERY_DEFAULTS", "cloud_noise", "recovery_options", "recovered_cubes"]
@@ -48,12 +49,7 @@ RECOVERY_DEFAULTS: Dict[str, float] = {
 
 def recovery_options(options: Optional[dict] = None) -> dict:
     """:data:`RECOVERY_DEFAULTS` overridden by ``options``; a ValueError names unknown keys."""
-    options = dict(options or {})
-    unknown = sorted(set(options) - set(RECOVERY_DEFAULTS))
-    if unknown:
-        raise ValueError(f"crease recovery: unknown option(s) {', '.join(unknown)}; "
-                         f"known: {', '.join(sorted(RECOVERY_DEFAULTS))}")
-    return {**RECOVERY_DEFAULTS, **options}
+    return with_defaults(RECOVERY_DEFAULTS, options, "crease recovery")
 
 
 def recovered_cubes(occupancy_prob: np.ndarray, points: np.ndarray, cube: np.ndarray, mask_o: np.ndarray,
