@@ -17,10 +17,25 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["voxel_representatives", "voxel_representatives_naive", "DEFAULT_VOXEL"]
+__all__ = ["voxel_representatives", "voxel_representatives_naive", "DEFAULT_VOXEL", "READING_RESOLUTION",
+           "reading_cube"]
 
 #: Voxel edge in cube edges l (``ModelConfig.input_voxel``); 0 turns thinning off.
 DEFAULT_VOXEL = 0.25
+
+
+#: The cloud readings (the cloud check, the crease recovery) measure their lengths "in l" in
+#: cubes of a grid this fine, or of the model's grid where it is coarser: a 32768-point cloud
+#: fills balls of half a 32^3 cube (about 15 points) but not of half a 64^3 one (about 4), so a
+#: 64^3 model reads the cloud at the scale the 32^3 one does (held-out split, first 110 parts,
+#: 64^3 file, cloud check alone: param CD 0.00716 with its own cubes, 0.00625 at this scale;
+#: ``benchmarks/refine_sweep.py``).
+READING_RESOLUTION = 32
+
+
+def reading_cube(resolution: int) -> float:
+    """The edge l (grid frame) that the readings of a ``resolution``^3 model measure in."""
+    return 2.0 / min(int(resolution), READING_RESOLUTION)
 
 
 def _voxel_cells(points: np.ndarray, size: float) -> np.ndarray:

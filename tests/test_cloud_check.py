@@ -158,3 +158,13 @@ def test_a_small_circle_is_not_read_as_a_blend():
     with mock.patch("nervecore.fitting.cloud_check.crease_readings", return_value=blend_like):
         kept, dropped = drop_flat_curves([rim, line], _box_cloud(n=2000), IDENTITY, R)
     assert dropped == 1 and kept == [rim]
+
+
+def test_a_finer_model_reads_the_cloud_at_the_32_cube_scale():
+    from nervecore.input_policy import READING_RESOLUTION, reading_cube
+
+    assert READING_RESOLUTION == 32 and reading_cube(64) == reading_cube(32) == L and reading_cube(16) == 2.0 / 16
+    blend, (x, z) = _bend_cloud(1.0 * L, 90.0)
+    along = _line([x, -0.4, z], [x, 0.4, z])
+    assert np.array_equal(crease_readings([along], blend, 64), crease_readings([along], blend, 32), equal_nan=True)
+    assert drop_flat_curves([along], blend, IDENTITY, 64) == ([], 1)

@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..curves import Curve
-from ..input_policy import DEFAULT_VOXEL, voxel_representatives
+from ..input_policy import DEFAULT_VOXEL, reading_cube, voxel_representatives
 from ..metrics import resample
 from ..option_maps import with_defaults
 
@@ -88,7 +88,7 @@ def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **o
     from ..network.variation import cloud_variation, surface_variation
 
     o = _options(options)
-    l = 2.0 / resolution
+    l = reading_cube(resolution)
     out = np.full((len(curves), 3), np.nan)
     if len(cloud) == 0 or not curves:
         return out
@@ -135,9 +135,9 @@ def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolut
     g = transform.to_grid(np.asarray(points, dtype=np.float64))
     g = g[np.abs(g).max(axis=1) <= 1.0]
     if o["voxel"] > 0 and len(g):
-        g = g[voxel_representatives(g, o["voxel"] * 2.0 / resolution)]
+        g = g[voxel_representatives(g, o["voxel"] * reading_cube(resolution))]
     readings = crease_readings(curves, g, resolution, **options)
-    per_l = resolution / 2.0
+    per_l = 1.0 / reading_cube(resolution)
     lengths = np.array([c.length for c in curves]) * per_l
     radii = np.array([c.params["radius"] if c.kind in ("circle", "arc") else np.inf for c in curves]) * per_l
     drop = flat_or_blend(readings, lengths, o, radii=radii)

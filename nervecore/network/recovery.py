@@ -26,6 +26,7 @@ from typing import Dict, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..input_policy import reading_cube
 from ..option_maps import with_defaults
 from .variation import variation_at
 
@@ -71,7 +72,7 @@ def recovered_cubes(occupancy_prob: np.ndarray, points: np.ndarray, cube: np.nda
     at = np.flatnonzero(unsure.ravel()[cube])  # the points in unsure cubes
     if len(at) == 0:
         return out
-    l = 2.0 / r
+    l = reading_cube(r)  # the cloud check's scale: balls of enough points at any resolution
     tree = cKDTree(points)
     v, counts = variation_at(points, at, [o["radius"] * l, o["wide_radius"] * l], tree=tree)
     known = (counts >= o["min_points"]).all(axis=1)
