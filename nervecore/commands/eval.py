@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 from typing import List
 
-from nervecore.commands import tta_option
+from nervecore.commands import add_cloud_reading_options, switched_off, tta_option
 from nervecore.atomic import Staging
 
 EXAMPLES = """examples:
@@ -61,12 +61,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     from ..threads import add_threads_option
 
     add_threads_option(p)
-    p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
-                   help="score every fitted curve, without the check against the cloud that nervecore extract "
-                        "applies (nervecore.fitting.cloud_check)")
-    p.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
-                   help="the network's plain occupancy threshold, without the crease recovery that nervecore "
-                        "extract applies (nervecore.network.recovery)")
+    add_cloud_reading_options(p)
     p.add_argument("--by", metavar="KEY", help="also a row per value of the shapes' meta KEY, e.g. family "
                    "(shapes without one: unknown)")
     p.add_argument("--worst", type=int, default=5, metavar="N",
@@ -119,9 +114,7 @@ def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging)
                                       network_predictor, scores_to_json, summarise, teacher_forced_grid)
 
     plots = _plots(args, shapes, stage) if args.plot else None
-    options = {"match_cd": match_cd}
-    if not args.cloud_check:
-        options["check_options"] = {"enabled": False}
+    options = {"match_cd": match_cd, "check_options": switched_off(args.cloud_check)}
     if plots is not None:
         options["on_result"] = plots
     if args.gt:
@@ -130,7 +123,7 @@ def _evaluate(args: argparse.Namespace, shapes, match_cd: float, stage: Staging)
         import nervecore
 
         model = nervecore.load_model(args.backend, args.weights)
-        recover = None if args.crease_recovery else {"enabled": False}
+        recover = switched_off(args.crease_recovery)
         resolution, predict, label = (model.resolution, network_predictor(model, tta=args.tta, recover=recover),
                                       f"{args.backend} {model.resolution}^3")
         if args.tta != "auto" and args.tta > 1:

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from ..cli import UsageError
-from . import tta_option
+from . import add_cloud_reading_options, switched_off, tta_option
 
 FORMATS = ("json", "obj", "ply", "step", "iges", "brep")
 # extensions of each format (the first is the default name's)
@@ -105,12 +105,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="average the network over K symmetric copies of the cloud (flips first, 1..48; "
                         "about K times the network time; 1 = off); default auto: 1 below 131072 points, 4 "
                         "from there up (big clouds get the same curves as their subsamples)")
-    p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
-                   help="keep every fitted curve (by default a curve lying on a flat surface with no crease "
-                        "within 2 cube edges of it, or along a blend, is dropped: nervecore.fitting.cloud_check)")
-    p.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
-                   help="occupy only the cubes the network is sure of (by default cubes of occupancy 0.3-0.5 "
-                        "whose points read as a crease are kept too: nervecore.network.recovery)")
+    add_cloud_reading_options(p)
     from ..threads import add_threads_option
 
     add_threads_option(p)
@@ -353,8 +348,8 @@ def extract_one(job: Job, model, opt: Options, report: Optional[Callable[[str], 
                "curve F1 on the held-out split); consider --resolution 32")
     t1 = time.perf_counter()
     try:
-        result = extract(points, model=model, tta=opt.tta, check_options=None if opt.cloud_check else {"enabled": False},
-                         recover=None if opt.crease_recovery else {"enabled": False})
+        result = extract(points, model=model, tta=opt.tta, check_options=switched_off(opt.cloud_check),
+                         recover=switched_off(opt.crease_recovery))
     except ValueError as exc:
         raise ValueError(exc if str(exc).startswith(str(job.input)) else f"{job.input}: {exc}") from None
     t2 = time.perf_counter()

@@ -51,6 +51,23 @@ def _variation_of_moments(n: np.ndarray, s1: np.ndarray, s2: np.ndarray) -> np.n
     return np.where(trace > 1e-30, np.clip(_smallest_eigenvalue(cov), 0.0, None) / np.maximum(trace, 1e-30), 0.0)
 
 
+_UPPER = np.triu_indices(3)
+
+
+def _raw_moments(x: np.ndarray) -> np.ndarray:
+    """(n, 10) per point of ``x`` (n, 3): 1, the point, and the upper triangle of its outer
+    product - summed over a ball they give the ball's count, sum and sum of outer products."""
+    return np.concatenate([np.ones((len(x), 1)), x, (x[:, :, None] * x[:, None, :])[:, _UPPER[0], _UPPER[1]]], axis=1)
+
+
+def _variation_of_sums(sums: np.ndarray) -> np.ndarray:
+    """(m,) :func:`_variation_of_moments` of balls given as summed :func:`_raw_moments` (m, 10)."""
+    s2 = np.empty((len(sums), 3, 3))
+    s2[:, _UPPER[0], _UPPER[1]] = sums[:, 4:]
+    s2[:, _UPPER[1], _UPPER[0]] = sums[:, 4:]
+    return _variation_of_moments(sums[:, 0], sums[:, 1:4], s2)
+
+
 def surface_variation(cloud: np.ndarray, radius: float, at: Optional[np.ndarray] = None,
                       tree: Optional[cKDTree] = None) -> Tuple[np.ndarray, np.ndarray]:
     """Surface variation of the ``cloud`` (N, 3) points within ``radius`` of each query point.
@@ -94,17 +111,13 @@ def cloud_variation(cloud: np.ndarray, radii: Sequence[float], return_counts: bo
     if n == 0:
         return (out, counts) if return_counts else out
     x = cloud - cloud.mean(axis=0)
-    upper = np.triu_indices(3)
-    moments = np.concatenate([np.ones((n, 1)), x, (x[:, :, None] * x[:, None, :])[:, upper[0], upper[1]]], axis=1)
+    moments = _raw_moments(x)
     tree = cKDTree(x)
     for c, radius in enumerate(radii):
         pairs = tree.query_pairs(float(radius), output_type="ndarray")
         a = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
         sums = moments + a @ moments + a.T @ moments  # (n, 10): count, sum p, sum of p p^T (upper triangle)
-        s2 = np.empty((n, 3, 3))
-        s2[:, upper[0], upper[1]] = sums[:, 4:]
-        s2[:, upper[1], upper[0]] = sums[:, 4:]
-        out[:, c] = _variation_of_moments(sums[:, 0], sums[:, 1:4], s2)
+        out[:, c] = _variation_of_sums(sums)
         counts[:, c] = np.rint(sums[:, 0]).astype(np.int64)
     return (out, counts) if return_counts else out
 
@@ -127,17 +140,13 @@ def variation_at(cloud: np.ndarray, at: np.ndarray, radii: Sequence[float], tree
         return out, counts
     centre = cloud[at].mean(axis=0)
     x = cloud - centre
-    upper = np.triu_indices(3)
-    moments = np.concatenate([np.ones((len(x), 1)), x, (x[:, :, None] * x[:, None, :])[:, upper[0], upper[1]]], axis=1)
+    moments = _raw_moments(x)
     tree = cKDTree(cloud) if tree is None else tree
     queries = cKDTree(cloud[at])
     for c, radius in enumerate(radii):
         pairs = queries.sparse_distance_matrix(tree, float(radius), output_type="ndarray")
         a = coo_matrix((np.ones(len(pairs)), (pairs["i"], pairs["j"])), shape=(m, len(x)))
         sums = a @ moments
-        s2 = np.empty((m, 3, 3))
-        s2[:, upper[0], upper[1]] = sums[:, 4:]
-        s2[:, upper[1], upper[0]] = sums[:, 4:]
         counts[:, c] = np.rint(sums[:, 0]).astype(np.int64)
-        out[:, c] = np.where(counts[:, c] >= 2, _variation_of_moments(sums[:, 0], sums[:, 1:4], s2), 0.0)
+        out[:, c] = np.where(counts[:, c] >= 2, _variation_of_sums(sums), 0.0)
     return out, counts
