@@ -17,6 +17,8 @@ import numpy as np
 
 from .curves import Curve
 from .fitting import drop_flat_curves, extract_curves
+from .fitting.cloud_check import CHECK_DEFAULTS, CloudReader, repair_gate
+from .option_maps import with_defaults
 from .grid import PWL, NerveGrid, to_pwl
 from .refine import refine
 
@@ -128,18 +130,24 @@ def from_grid(
     :data:`nervecore.fitting.CHECK_DEFAULTS`, ``{"enabled": False}`` keeps every curve)."""
     if not isinstance(grid, NerveGrid):
         raise TypeError(f"from_grid expects a NerveGrid, got {type(grid).__name__}")
+    norm = grid.transform
     t0 = time.perf_counter()
     raw = to_pwl(grid)
     t1 = time.perf_counter()
-    refined = refine(raw, grid.resolution, **(refine_options or {}))
+    reader, gate = None, None
+    check = check_options or {}
+    if points is not None and with_defaults(CHECK_DEFAULTS, check, "cloud check")["enabled"]:
+        reader = CloudReader.from_points(points, norm, grid.resolution, **check)
+        gate = repair_gate(reader) if reader.options["gate"] else None
+    t_read = time.perf_counter()
+    refined = refine(raw, grid.resolution, gate=gate, **(refine_options or {}))
     t2 = time.perf_counter()
     curves = extract_curves(refined, grid.resolution, **(curve_options or {}))
     t3 = time.perf_counter()
-    norm = grid.transform
-    timings = {"to_pwl": t1 - t0, "refine": t2 - t1, "extract_curves": t3 - t2}
-    if points is not None:
-        curves, _ = drop_flat_curves(curves, points, norm, grid.resolution, **(check_options or {}))
-        timings["cloud_check"] = time.perf_counter() - t3
+    timings = {"to_pwl": t1 - t0, "refine": t2 - t_read, "extract_curves": t3 - t2}
+    if reader is not None:
+        curves, _ = drop_flat_curves(curves, points, norm, grid.resolution, reader=reader, **check)
+        timings["cloud_check"] = time.perf_counter() - t3 + (t_read - t1)
     if not norm.is_identity:
         curves = [c.transformed(norm.to_input, 1.0 / norm.scale) for c in curves]
     return Result(

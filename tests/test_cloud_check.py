@@ -155,7 +155,7 @@ def test_a_small_circle_is_not_read_as_a_blend():
     # the readings are what decide; here both curves get the same, the rim's radius keeps it
     from unittest import mock
 
-    with mock.patch("nervecore.fitting.cloud_check.crease_readings", return_value=blend_like):
+    with mock.patch("nervecore.fitting.cloud_check.CloudReader.readings", return_value=blend_like):
         kept, dropped = drop_flat_curves([rim, line], _box_cloud(n=2000), IDENTITY, R)
     assert dropped == 1 and kept == [rim]
 

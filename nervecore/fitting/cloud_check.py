@@ -27,6 +27,10 @@ mistook for an edge) when
   (about 1: its angle does not depend on the ball), a blend grows with the ball (it turns more
   within a wider one); held-out spurious curves read a median 0.57, true ones 1.1.
 
+The same readings veto the refinement's joins before any curve is fitted
+(:func:`repair_gate`, ``gate``): a join whose middle lies on a flat face with no crease within
+``gate_reach`` l, or off the surface, is not made.
+
 Readings from balls of fewer than ``min_points`` points (sparse clouds) count as unknown; a
 curve with fewer than half of its readings known is unknown, and an unknown curve is kept. Measured on the held-out synthetic split (``benchmarks/crease_indicators.py``,
 README): spurious curves (>= 2 l from the GT) read a median 0.03 within 2 l, true ones 0.13.
@@ -44,7 +48,7 @@ from ..input_policy import DEFAULT_VOXEL, reading_cube, voxel_representatives
 from ..metrics import resample
 from ..option_maps import with_defaults
 
-__all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves", "flat_or_blend"]
+__all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_readings", "drop_flat_curves", "flat_or_blend", "repair_gate"]
 
 #: Options of :func:`drop_flat_curves` (lengths in cube edges l). ``near``: what a crease at
 #: the label rule's 20 degrees reads at l/2 (0.0067; 25 degrees 0.009, 30 degrees 0.012), so no
@@ -56,7 +60,12 @@ __all__ = ["CHECK_DEFAULTS", "crease_readings", "drop_flat_curves", "flat_or_ble
 #: the same split (README): its thresholds sit on a plateau (``blend_here`` 0.025-0.04,
 #: ``blend_near`` 0.05-0.06, ``blend_concentration`` 0.8-0.9 and ``blend_min_length`` 2-4 l
 #: move param CD at 32768 points by under 3 %); the length guard keeps short chords of
-#: shallow creases, whose few readings look like a blend's.
+#: shallow creases, whose few readings look like a blend's. ``gate_*`` (:func:`repair_gate`), on
+#: the same split, whole pipeline (README "Checking joins against the cloud"): parametric CD
+#: 0.00514 -> 0.00513 at 32768 points, 0.00654 -> 0.00649 at 16384, HD lower on every row; of
+#: the candidate joins with a middle, those >= 1.5 l from the GT read a median 0.024 within l,
+#: those on it 0.11. ``gate_near`` 0.02 refused twice the bad joins but more good ones and lost
+#: at 32768 points (0.00515).
 CHECK_DEFAULTS: Dict[str, float] = {
     "enabled": True,
     "flat": 0.016,
@@ -71,11 +80,89 @@ CHECK_DEFAULTS: Dict[str, float] = {
     "blend_min_length": 3.0,
     "blend_min_radius": 2.0,
     "wide_radius": 1.0,
+    "gate": True,
+    "gate_margin": 1.0,
+    "gate_reach": 1.0,
+    "gate_near": 0.0067,
+    "gate_off": 1.0,
 }
 
 
 def _options(options: dict) -> dict:
     return with_defaults(CHECK_DEFAULTS, options, "cloud check")
+
+
+class CloudReader:
+    """A grid-frame cloud (N, 3, already thinned) made ready for readings: its KD-tree and each
+    point's variation within ``radius`` l (NaN for balls under ``min_points``), built once and
+    shared by the curve check and the repair gate of one shape."""
+
+    def __init__(self, cloud: np.ndarray, resolution: int, **options):
+        from ..network.variation import cloud_variation
+
+        self.options = _options(options)
+        self.l = reading_cube(resolution)
+        self.cloud = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+        self.tree = cKDTree(self.cloud) if len(self.cloud) else None
+        if len(self.cloud):
+            v, counts = cloud_variation(self.cloud, [self.options["radius"] * self.l], return_counts=True)
+            self.v = np.where(counts[:, 0] >= self.options["min_points"], v[:, 0].astype(np.float64), np.nan)
+        else:
+            self.v = np.zeros(0)
+        self._wide: Dict[int, float] = {}  # cloud point -> variation within wide_radius l
+
+    @classmethod
+    def from_points(cls, points: np.ndarray, transform, resolution: int, **options) -> "CloudReader":
+        """The reader of raw input-frame ``points`` (N, 3): mapped by ``transform`` into the
+        grid, outside points dropped, thinned by the input policy (``voxel`` l of the 32^3 cube)."""
+        o = _options(options)
+        g = transform.to_grid(np.asarray(points, dtype=np.float64))
+        g = g[np.abs(g).max(axis=1) <= 1.0]
+        if o["voxel"] > 0 and len(g):
+            g = g[voxel_representatives(g, o["voxel"] * reading_cube(resolution))]
+        return cls(g, resolution, **options)
+
+    def readings(self, samples: List[np.ndarray], flat: Optional[float] = None, reach: Optional[float] = None,
+                 concentration: bool = True) -> np.ndarray:
+        """(len(samples), 3) float64 per polyline of samples (k, 3): the median variation where
+        it lies; where that is below ``flat`` (default: the larger of the options' ``flat`` and
+        ``blend_here``) the median largest variation within ``reach`` l (default ``reach``);
+        and, with ``concentration``, for those below ``blend_near`` the median concentration.
+        NaN where unknown or not needed (empty samples: unknown)."""
+        o = self.options
+        flat = max(o["flat"], o["blend_here"]) if flat is None else flat
+        reach = o["reach"] if reach is None else reach
+        out = np.full((len(samples), 3), np.nan)
+        if self.tree is None:
+            return out
+        v, tree, cloud = self.v, self.tree, self.cloud
+        for i, s in enumerate(samples):
+            if len(s) == 0:
+                continue
+            out[i, 0] = _median_if_known(v[tree.query(s)[1]])
+            if not out[i, 0] < flat:
+                continue  # only a flat or blend-like curve needs the second reading
+            best = np.array([j[int(np.nanargmax(v[j]))] if len(j) and np.isfinite(v[j]).any() else -1
+                             for j in map(np.asarray, tree.query_ball_point(s, reach * self.l))], dtype=np.int64)
+            near = np.where(best >= 0, v[np.maximum(best, 0)], np.nan)
+            out[i, 1] = _median_if_known(near)
+            if not concentration or not out[i, 1] < o["blend_near"]:
+                continue
+            todo = sorted(set(best[best >= 0].tolist()) - set(self._wide))
+            if todo:
+                from ..network.variation import surface_variation
+
+                w, n = surface_variation(cloud, o["wide_radius"] * self.l, at=cloud[todo], tree=tree)
+                self._wide.update(zip(todo, np.where(n >= o["min_points"], w, np.nan).tolist()))
+            w = np.array([self._wide[j] if j >= 0 else np.nan for j in best.tolist()])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out[i, 2] = _median_if_known(np.where(w > 0, near / w, np.nan))
+        return out
+
+    def curve_samples(self, curves: List[Curve]) -> List[np.ndarray]:
+        """Each grid-frame curve's reading points, every l/2 along it."""
+        return [resample(c.sample(max(2, int(np.ceil(c.length / (0.25 * self.l))) + 1)), 0.5 * self.l)
+                for c in curves]
 
 
 def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **options) -> np.ndarray:
@@ -84,37 +171,40 @@ def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **o
     the largest variation within ``reach`` l; and for those also below ``blend_near`` the median
     concentration (at that largest reading's point, the variation within ``radius`` l over the
     one within ``wide_radius`` l). NaN where unknown or not needed; on the grid-frame ``cloud``
-    (N, 3) thinned by the input policy."""
-    from ..network.variation import cloud_variation, surface_variation
+    (N, 3) thinned by the input policy (:meth:`CloudReader.readings`)."""
+    reader = CloudReader(cloud, resolution, **options)
+    if not curves:
+        return np.full((0, 3), np.nan)
+    return reader.readings(reader.curve_samples(curves))
 
-    o = _options(options)
-    l = reading_cube(resolution)
-    out = np.full((len(curves), 3), np.nan)
-    if len(cloud) == 0 or not curves:
-        return out
-    v, counts = cloud_variation(cloud, [o["radius"] * l], return_counts=True)
-    v = np.where(counts[:, 0] >= o["min_points"], v[:, 0].astype(np.float64), np.nan)
-    tree = cKDTree(cloud)
-    wide: Dict[int, float] = {}  # cloud point -> variation within wide_radius l, computed once
-    for i, c in enumerate(curves):
-        s = resample(c.sample(max(2, int(np.ceil(c.length / (0.25 * l))) + 1)), 0.5 * l)
-        out[i, 0] = _median_if_known(v[tree.query(s)[1]])
-        if not out[i, 0] < max(o["flat"], o["blend_here"]):
-            continue  # only a flat or blend-like curve needs the second reading
-        best = np.array([j[int(np.nanargmax(v[j]))] if len(j) and np.isfinite(v[j]).any() else -1
-                         for j in map(np.asarray, tree.query_ball_point(s, o["reach"] * l))], dtype=np.int64)
-        near = np.where(best >= 0, v[np.maximum(best, 0)], np.nan)
-        out[i, 1] = _median_if_known(near)
-        if not out[i, 1] < o["blend_near"]:
-            continue
-        todo = sorted(set(best[best >= 0].tolist()) - set(wide))
-        if todo:
-            w, n = surface_variation(cloud, o["wide_radius"] * l, at=cloud[todo], tree=tree)
-            wide.update(zip(todo, np.where(n >= o["min_points"], w, np.nan).tolist()))
-        w = np.array([wide[j] if j >= 0 else np.nan for j in best.tolist()])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out[i, 2] = _median_if_known(np.where(w > 0, near / w, np.nan))
-    return out
+
+def repair_gate(reader: CloudReader):
+    """A :data:`nervecore.refine.gaps.Gate` from the cloud: a join is refused when its middle -
+    the samples every l/2 more than ``gate_margin`` l from both of its ends, where it crosses
+    what the graph does not cover - lies on a flat face: it reads below ``flat`` there and
+    below ``near`` within ``gate_reach`` l (the check's flat rule, nearer), or lies off the
+    surface (the median sample more than ``gate_off`` l from any cloud point: a join through
+    the air). Joins without such a middle, or whose readings are unknown, are allowed."""
+    o = reader.options
+    l = reader.l
+
+    def gate(paths) -> np.ndarray:
+        middles = []
+        for p in paths:
+            s = resample(np.asarray(p, dtype=np.float64), 0.5 * l)
+            seg = np.linalg.norm(np.diff(s, axis=0), axis=1)
+            t = np.concatenate([[0.0], np.cumsum(seg)])
+            middles.append(s[(t > o["gate_margin"] * l) & (t < t[-1] - o["gate_margin"] * l)])
+        ok = np.ones(len(paths), dtype=bool)
+        if reader.tree is None:
+            return ok
+        r = reader.readings(middles, flat=o["flat"], reach=o["gate_reach"], concentration=False)
+        flat = (r[:, 0] < o["flat"]) & (r[:, 1] < o["gate_near"])
+        off = np.array([len(m) > 0 and float(np.median(reader.tree.query(m)[0])) > o["gate_off"] * l
+                        for m in middles], dtype=bool)
+        return ok & ~flat & ~off
+
+    return gate
 
 
 def _median_if_known(values: np.ndarray) -> float:
@@ -125,18 +215,17 @@ def _median_if_known(values: np.ndarray) -> float:
 
 
 def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolution: int,
-                     **options) -> Tuple[List[Curve], int]:
+                     reader: Optional[CloudReader] = None, **options) -> Tuple[List[Curve], int]:
     """(kept curves, number dropped): grid-frame ``curves`` checked against the raw cloud
     ``points`` (N, 3, the input frame; ``transform`` its grid normalisation) as the module
-    docstring says. ``enabled=False`` keeps every curve."""
+    docstring says (``reader``: the cloud already prepared, :meth:`CloudReader.from_points`).
+    ``enabled=False`` keeps every curve."""
     o = _options(options)
     if not o["enabled"] or not curves:
         return list(curves), 0
-    g = transform.to_grid(np.asarray(points, dtype=np.float64))
-    g = g[np.abs(g).max(axis=1) <= 1.0]
-    if o["voxel"] > 0 and len(g):
-        g = g[voxel_representatives(g, o["voxel"] * reading_cube(resolution))]
-    readings = crease_readings(curves, g, resolution, **options)
+    if reader is None:
+        reader = CloudReader.from_points(points, transform, resolution, **options)
+    readings = reader.readings(reader.curve_samples(curves))
     per_l = 1.0 / reading_cube(resolution)
     lengths = np.array([c.length for c in curves]) * per_l
     radii = np.array([c.params["radius"] if c.kind in ("circle", "arc") else np.inf for c in curves]) * per_l

@@ -40,13 +40,13 @@ dangling vertices (each addition removes a degree-1 vertex) and the others only 
 
 from __future__ import annotations
 
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
 from ..grid import PWL
 from .cleanup import clean_graph, collapse_cycles
-from .gaps import bridge_ends, close_free_ends, reconnect_ends, trim_end_hooks
+from .gaps import Gate, bridge_ends, close_free_ends, reconnect_ends, trim_end_hooks
 from .graph import SimpleGraph
 from .options import RefineOptions
 from .prune import merge_paths, remove_protrusions
@@ -55,10 +55,12 @@ from .restore import restore_lost_components
 __all__ = ["refine"]
 
 
-def refine(pwl: PWL, resolution: int, **options) -> PWL:
+def refine(pwl: PWL, resolution: int, gate: Optional[Gate] = None, **options) -> PWL:
     """Refine a PWL graph to a fixed point of the steps in the module docstring.
 
-    ``options`` override :data:`DEFAULTS` (unknown names raise ``ValueError``). Never raises
+    ``options`` override :data:`DEFAULTS` (unknown names raise ``ValueError``). ``gate`` (a
+    :data:`~nervecore.refine.gaps.Gate`) may veto the joins of reconnection and bridging,
+    e.g. those the cloud shows crossing a flat face. Never raises
     on a valid :class:`PWL` and always terminates: every step is a finite pass, and the
     rounds stop when a round changes nothing or after ``max_rounds``.
     """
@@ -68,21 +70,22 @@ def refine(pwl: PWL, resolution: int, **options) -> PWL:
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     o = RefineOptions.build(int(resolution), **options)
     cleaned = clean_graph(pwl, o.merge_tol_len)
-    out = refine_graph(cleaned, o).to_pwl()
+    out = refine_graph(cleaned, o, gate).to_pwl()
     if o.restore:
         out = restore_lost_components(cleaned.to_pwl(), out, o.restore_near_len, o.restore_min_vertices)
     return out
 
 
-def refine_graph(g: SimpleGraph, o: RefineOptions) -> SimpleGraph:
-    """The rounds of repairs of :func:`refine` on a clean graph ``g`` with options ``o``."""
+def refine_graph(g: SimpleGraph, o: RefineOptions, gate: Optional[Gate] = None) -> SimpleGraph:
+    """The rounds of repairs of :func:`refine` on a clean graph ``g`` with options ``o`` (and
+    the joins' ``gate``, None: every join the rules find)."""
     steps = [lambda g: collapse_cycles(g, o.cycle_radius_len)]
     if o.hooks:
         steps.append(lambda g: trim_end_hooks(g, o.hook_angle))
     steps += [
-        lambda g: reconnect_ends(g, o.delta_r_len, o.consistency, o.tangent_steps),
+        lambda g: reconnect_ends(g, o.delta_r_len, o.consistency, o.tangent_steps, gate),
         lambda g: remove_protrusions(g, o.n_p, brep=False, isolated=False),
-        lambda g: bridge_ends(g, o.delta_r_len, o.bridge_tol_len, o.tangent_steps),
+        lambda g: bridge_ends(g, o.delta_r_len, o.bridge_tol_len, o.tangent_steps, gate),
         lambda g: remove_protrusions(g, o.n_p, brep=False, isolated=False),
     ]
     if o.brep:

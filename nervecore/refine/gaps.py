@@ -3,7 +3,7 @@ T-junctions bridged, and the B-Rep closure of the ends left."""
 
 from __future__ import annotations
 
-from typing import List, Optional, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -21,7 +21,22 @@ __all__ = [
     "close_ends",
     "close_free_ends",
     "greedy_pairs",
+    "Gate",
 ]
+
+#: A veto on repairs: given the candidate joins as polylines (each (k, 3), grid units, from a
+#: dangling end to what it would join), the (n,) bools of those allowed. The repairs know only
+#: the graph; a gate can bring other evidence (``nervecore.fitting.cloud_check.repair_gate``:
+#: the cloud says a join crosses a flat face).
+Gate = Callable[[Sequence[np.ndarray]], np.ndarray]
+
+
+def _allowed(gate: Gate, paths: List[np.ndarray]) -> np.ndarray:
+    """(len(paths),) bool: the gate's answer, checked for shape."""
+    ok = np.asarray(gate(paths), dtype=bool).reshape(-1)
+    if len(ok) != len(paths):
+        raise ValueError(f"gate answered {len(ok)} values for {len(paths)} joins")
+    return ok
 
 
 def greedy_pairs(i: np.ndarray, j: np.ndarray, cost: np.ndarray, n: int) -> List[Tuple[int, int]]:
@@ -86,8 +101,10 @@ def trim_hooks(pwl: PWL, resolution: int, hook_angle: float = DEFAULTS["hook_ang
 
 
 # ---------------------------------------------------------------------- reconnection
-def reconnect_ends(g: SimpleGraph, reach: float, consistency: float, tangent_steps: int) -> SimpleGraph:
-    """:func:`reconnect` on a simple graph, ``reach`` = delta_r l in grid units."""
+def reconnect_ends(g: SimpleGraph, reach: float, consistency: float, tangent_steps: int,
+                   gate: Optional[Gate] = None) -> SimpleGraph:
+    """:func:`reconnect` on a simple graph, ``reach`` = delta_r l in grid units; ``gate``
+    (see :data:`Gate`) may refuse joins before they are paired."""
     ends, out, _ = g.dangling(tangent_steps)
     if len(ends) < 2:
         return g
@@ -102,6 +119,9 @@ def reconnect_ends(g: SimpleGraph, reach: float, consistency: float, tangent_ste
     # t1 = outward tangent at p1; t3 = tangent at p2 in the travel direction = -outward(p2).
     score = np.einsum("ij,ij->i", out.take(i, axis=0), t2) - np.einsum("ij,ij->i", out.take(j, axis=0), t2)
     ok = score > consistency
+    if gate is not None and ok.any():
+        at = ok.nonzero()[0]
+        ok[at] = _allowed(gate, [np.stack([pos[x], pos[y]]) for x, y in zip(i[at].tolist(), j[at].tolist())])
     new = greedy_pairs(i[ok], j[ok], -score[ok], len(ends))
     if not new:
         return g
@@ -125,8 +145,10 @@ def reconnect(
 
 
 # ---------------------------------------------------------------------- bridging
-def bridge_ends(g: SimpleGraph, reach: float, tol: float, tangent_steps: int) -> SimpleGraph:
-    """:func:`bridge` on a simple graph, ``reach`` = delta_r l and ``tol`` = bridge_tol l."""
+def bridge_ends(g: SimpleGraph, reach: float, tol: float, tangent_steps: int,
+                gate: Optional[Gate] = None) -> SimpleGraph:
+    """:func:`bridge` on a simple graph, ``reach`` = delta_r l and ``tol`` = bridge_tol l;
+    ``gate`` (see :data:`Gate`) may refuse candidate bridges before the nearest are taken."""
     ends, out, tails = g.dangling(tangent_steps)
     if len(ends) == 0:
         return g
@@ -155,6 +177,9 @@ def bridge_ends(g: SimpleGraph, reach: float, tol: float, tangent_steps: int) ->
             gap = float(np.linalg.norm(qa - qb))
             if gap <= tol:
                 cand.append((s + u + gap, a, b, 0.5 * (qa + qb)))
+        if gate is not None and cand:
+            allowed = _allowed(gate, [np.stack([pos[a], m, pos[b]]) for _, a, b, m in cand])
+            cand = [c for c, ok in zip(cand, allowed.tolist()) if ok]
         cand.sort(key=lambda x: x[0])
         for _, a, b, m in cand:  # one pass over a finite list
             if used[a] or used[b]:
@@ -178,6 +203,9 @@ def bridge_ends(g: SimpleGraph, reach: float, tol: float, tangent_steps: int) ->
             perp = row_norms(d - s_[:, None] * oa)
             ok = (s_ > 0.0) & (s_ <= reach) & (perp <= tol)
             ok &= ~(tails.take(a, axis=0) == q[:, None]).any(axis=1)  # off the end's own tail
+            if gate is not None and ok.any():
+                at = ok.nonzero()[0]
+                ok[at] = _allowed(gate, [np.stack([pos[x], v[y]]) for x, y in zip(a[at].tolist(), q[at].tolist())])
             if ok.any():
                 a, q, dist = a[ok], q[ok], row_norms(d.compress(ok, axis=0))
                 order = np.lexsort((dist, a))  # per end, nearest first
