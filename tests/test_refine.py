@@ -284,6 +284,42 @@ def test_square_around_a_junction_collapses():
     assert np.bincount(out.degrees()).tolist()[3] == 1  # one junction where the square was
 
 
+def test_a_small_loop_with_one_tail_is_a_hole_not_a_junction():
+    # A hole of about a cube drawn as a square with a stray chord and one tail (a spur, or a
+    # wrong link to another curve): its loop stays, the chord goes; with two or more branches
+    # it is the clutter where curves meet (or a bubble on one) and contracts as before.
+    c = np.array([0.1, 0.1, 0.1])
+    sq = c + np.array([[0, 0, 0], [L, 0, 0], [L, L, 0], [0, L, 0]])
+    tail = line_pts(sq[0], sq[0] - [2 * L, 0, 0])
+    chord = np.array([sq[0], sq[2]])
+    g = clean(graph((sq, True), (tail, False), (chord, False)), R, merge_tol=1e-3)
+    out = collapse_small_cycles(g, R)
+    cycles = nx.cycle_basis(nx.Graph(out.edges.tolist()))
+    assert len(cycles) == 1 and len(cycles[0]) == 4  # the outer loop, without its chord
+    assert out.num_edges == g.num_edges - 1
+    assert collapse_small_cycles(out, R).num_edges == out.num_edges  # a fixed point
+    alone = clean(graph((sq, True), (chord, False)), R, merge_tol=1e-3)  # no tail at all
+    assert collapse_small_cycles(alone, R).num_edges == 4
+    # the whole refinement keeps the hole (the short tail goes as a spur)
+    kept = refine(g, R)
+    assert [len(x) for x in nx.cycle_basis(nx.Graph(kept.edges.tolist()))] == [4]
+    bubble = clean(graph((sq, True), (tail, False), (line_pts(sq[2], sq[2] + [2 * L, 0, 0]), False)), R, merge_tol=1e-3)
+    assert nx.cycle_basis(nx.Graph(collapse_small_cycles(bubble, R).edges.tolist())) == []
+
+
+def test_the_longest_cycle_of_a_small_cluster():
+    from nervecore.refine.cleanup import _LOOP_SEARCH_MAX, _chords_off_longest_cycle
+
+    k4 = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [0, 2], [1, 3]])  # a square and both diagonals
+    chords = _chords_off_longest_cycle(k4, np.arange(6))
+    assert len(chords) == 2 and set(chords.tolist()) in ({4, 5}, {0, 2}, {1, 3})
+    assert _chords_off_longest_cycle(k4[:4], np.arange(4)).tolist() == []  # a cycle: nothing to drop
+    assert _chords_off_longest_cycle(np.array([[0, 1], [1, 2]]), np.arange(2)) is None  # no cycle
+    n = _LOOP_SEARCH_MAX + 1
+    ring = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
+    assert _chords_off_longest_cycle(ring, np.arange(n)) is None  # too big to search
+
+
 def test_lost_corner_is_rebuilt():
     a = line_pts([0, 0, 0], [0.3 - 1.5 * L, 0, 0])
     b = line_pts([0.3, 1.5 * L, 0], [0.3, 0.3, 0])

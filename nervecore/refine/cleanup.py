@@ -141,17 +141,76 @@ def collapse_cycles(g: SimpleGraph, radius_len: float) -> SimpleGraph:
     clusters = [members[i:j] for i, j in zip(cut, cut[1:])]
     v = g.vertices.copy()
     rep = np.arange(n)
+    drop = np.zeros(len(e_all), dtype=bool)
+    mark = np.zeros(n, dtype=bool)
     changed = False
     for idx in clusters:
         centre = v[idx].mean(axis=0)
         if np.max(row_norms(v[idx] - centre)) > radius_len:
             continue
+        mark[idx] = True
+        inner = mark[a] & mark[b]
+        external = int(np.count_nonzero(mark[a] != mark[b]))
+        mark[idx] = False
+        if external <= 1:
+            # A small loop with at most one tail is a small closed feature (a hole of about a
+            # cube), not the clutter where curves meet: keep its outer loop, drop its chords.
+            chords = _chords_off_longest_cycle(e_all, inner.nonzero()[0])
+            if chords is not None:
+                if len(chords):
+                    drop[chords] = True
+                    changed = True
+                continue
         rep[idx] = idx[0]
         v[idx[0]] = centre
         changed = True
     if not changed:
         return g
-    return SimpleGraph.compact(v, simple_edges(rep[e_all]), validate=True)  # centroids: see PWL's checks
+    return SimpleGraph.compact(v, simple_edges(rep[e_all[~drop]]), validate=True)  # centroids: see PWL's checks
+
+
+#: Clusters up to this many vertices are searched for their longest cycle (a 2x2x2 block of
+#: cubes holds at most 8 cube points; the search is exponential in the worst case).
+_LOOP_SEARCH_MAX = 10
+
+
+def _chords_off_longest_cycle(edges: np.ndarray, inner: np.ndarray):
+    """Of the edges ``edges[inner]`` of one small cluster, the ids of those off its longest
+    simple cycle (an array, empty when the cluster is a cycle); None when the cluster is
+    too big to search or has no cycle. Depth-first search from each vertex, ties broken by
+    the first cycle found (vertex ids ascending), so the result is deterministic."""
+    sub = edges[inner]
+    verts = sorted(set(sub.ravel().tolist()))
+    if len(verts) > _LOOP_SEARCH_MAX:
+        return None
+    nbr = {x: [] for x in verts}
+    for x, y in sub.tolist():
+        nbr[x].append(y)
+        nbr[y].append(x)
+    for x in nbr:
+        nbr[x].sort()
+    best: list = []
+
+    def walk(path, seen):
+        nonlocal best
+        here = path[-1]
+        for y in nbr[here]:
+            if y == path[0] and len(path) >= 3 and len(path) > len(best):
+                best = list(path)
+            elif y not in seen and y > path[0]:  # each cycle from its smallest vertex
+                seen.add(y)
+                path.append(y)
+                walk(path, seen)
+                path.pop()
+                seen.discard(y)
+
+    for x in verts:
+        walk([x], {x})
+    if not best:
+        return None
+    on_loop = {frozenset((best[i], best[(i + 1) % len(best)])) for i in range(len(best))}
+    off = [k for k, (x, y) in zip(inner.tolist(), sub.tolist()) if frozenset((x, y)) not in on_loop]
+    return np.asarray(off, dtype=np.int64)
 
 
 def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAULTS["cycle_radius"]) -> PWL:
@@ -161,7 +220,10 @@ def collapse_small_cycles(pwl: PWL, resolution: int, cycle_radius: float = DEFAU
     :meth:`SimpleGraph.junction_on_short_cycle` says there is one to find). Clusters of such
     edges whose vertices all lie within ``cycle_radius * l`` of their centroid become one
     vertex at that centroid; larger clusters (parallel double tracks) are left to
-    :func:`merge_multipaths`. ``pwl`` is first made simple (:meth:`SimpleGraph.from_pwl`).
+    :func:`merge_multipaths`. A cluster joined to the rest of the graph by at most one edge is
+    a small closed feature (a hole of about a cube, drawn with a stray chord or a wrong link),
+    not the clutter where curves meet: its longest cycle stays and only its chords go.
+    ``pwl`` is first made simple (:meth:`SimpleGraph.from_pwl`).
     """
     g = SimpleGraph.from_pwl(pwl)
     return public_result(pwl, g, collapse_cycles(g, cycle_radius * cube_size(resolution)))

@@ -7,7 +7,7 @@ each a function of its own, in rounds until a round changes nothing:
 0. :func:`clean` (once, first): coincident vertices, self-loops, duplicate edges, isolated
    vertices;
 1. :func:`collapse_small_cycles`: triangles and squares inside one 2x2x2 block of cubes
-   become one vertex;
+   become one vertex (unless at most one edge leaves them: a small hole keeps its loop);
 2. :func:`trim_hooks` (``hooks=True``; off by default since it cut more true curve ends than
    it revealed gaps): a one-cube hook at a dangling end (a stray cube beside a gap) is cut,
    so the gap's real end is seen;
