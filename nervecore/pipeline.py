@@ -17,7 +17,7 @@ import numpy as np
 
 from .curves import Curve
 from .fitting import drop_flat_curves, extract_curves
-from .fitting.cloud_check import CHECK_DEFAULTS, CloudReader, repair_gate
+from .fitting.cloud_check import CHECK_DEFAULTS, CloudReader, crease_paths, repair_gate
 from .option_maps import with_defaults
 from .grid import PWL, NerveGrid, to_pwl
 from .refine import refine
@@ -134,13 +134,14 @@ def from_grid(
     t0 = time.perf_counter()
     raw = to_pwl(grid)
     t1 = time.perf_counter()
-    reader, gate = None, None
+    reader, gate, creased = None, None, None
     check = check_options or {}
     if points is not None and with_defaults(CHECK_DEFAULTS, check, "cloud check")["enabled"]:
         reader = CloudReader.from_points(points, norm, grid.resolution, **check)
         gate = repair_gate(reader) if reader.options["gate"] else None
+        creased = crease_paths(reader) if reader.options["merge_crease"] < np.inf else None
     t_read = time.perf_counter()
-    refined = refine(raw, grid.resolution, gate=gate, **(refine_options or {}))
+    refined = refine(raw, grid.resolution, gate=gate, creased=creased, **(refine_options or {}))
     t2 = time.perf_counter()
     curves = extract_curves(refined, grid.resolution, **(curve_options or {}))
     t3 = time.perf_counter()

@@ -274,6 +274,29 @@ def test_multipaths_keep_the_shortest_close_path():
     assert merge_multipaths(g2, R).num_edges == g2.num_edges
 
 
+def test_multipaths_that_both_lie_on_creases_are_two_curves():
+    from nervecore.refine.prune import TWIN_SEPARATION, mean_distance, merge_paths
+
+    a, b = np.array([0.0, 0, 0]), np.array([0.3, 0, 0])
+    stubs = [line_pts(a, a - [0, 0.2, 0]), line_pts(a, a - [0, 0, 0.2]), line_pts(b, b + [0, 0.2, 0]),
+             line_pts(b, b + [0, 0, 0.2])]
+    straight = line_pts(a, b)
+    both = lambda paths: np.ones(len(paths), dtype=bool)  # noqa: E731
+    straight_only = lambda paths: np.array([abs(p[:, 1]).max() < 1e-9 for p in paths])  # noqa: E731
+    detour_only = lambda paths: ~straight_only(paths)  # noqa: E731
+    for offset, twins in ((0.95, True), (0.4, False)):  # a counterbore's two rims / two tracks of one edge
+        detour = straight.copy()
+        detour[1:-1, 1] += offset * L
+        assert (mean_distance(straight, detour) >= TWIN_SEPARATION * L) == twins
+        g = SimpleGraph.from_pwl(clean(graph((straight, False), (detour, False), *[(s, False) for s in stubs]), R,
+                                       merge_tol=1e-3))
+        merged = g.num_edges - (len(detour) - 1)
+        assert merge_paths(g, L).num_edges == merged  # no evidence: the paper's merge
+        assert merge_paths(g, L, straight_only).num_edges == merged  # only one reads as a crease
+        assert merge_paths(g, L, detour_only).num_edges == merged
+        assert merge_paths(g, L, both).num_edges == (g.num_edges if twins else merged)
+
+
 def test_square_around_a_junction_collapses():
     c = np.array([0.1, 0.1, 0.1])
     sq = c + np.array([[0, 0, 0], [L, 0, 0], [L, L, 0], [0, L, 0]])

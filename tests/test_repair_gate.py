@@ -1,6 +1,7 @@
-"""The cloud's veto on the refinement's joins (``nervecore.refine.gaps.Gate``,
-``nervecore.fitting.cloud_check.repair_gate``): a join across a flat face or through the air is
-refused, one along a crease is kept, and a gate that allows everything changes nothing."""
+"""The cloud's say in refinement: its veto on joins (``nervecore.refine.gaps.Gate``,
+``nervecore.fitting.cloud_check.repair_gate``) - a join across a flat face or through the air is
+refused, one along a crease is kept, and a gate that allows everything changes nothing - and
+which paths lie on creases (``crease_paths``, for the multi-path merge)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 
 from nervecore import PWL, refine
-from nervecore.fitting.cloud_check import CloudReader, repair_gate
+from nervecore.fitting.cloud_check import CloudReader, crease_paths, repair_gate
 from nervecore import encode
 import nervecore.pipeline as pipeline
 
@@ -97,6 +98,16 @@ def test_the_gate_reads_only_the_middle_of_a_join():
     assert wide([across]).tolist() == [True]  # no middle left: allowed
 
 
+def test_the_cloud_tells_a_path_on_a_crease():
+    creased = crease_paths(_box_reader())
+    on_edge = np.array([[-0.2, -0.9, 0.3], [0.2, -0.9, 0.3]])
+    on_face = np.array([[-0.2, 0.0, 0.3], [0.2, 0.1, 0.3]])
+    assert creased([on_edge, on_face]).tolist() == [True, False]
+    assert creased([]).tolist() == []
+    never = crease_paths(CloudReader(_box_reader().cloud, R, merge_crease=np.inf))
+    assert never([on_edge]).tolist() == [False]
+
+
 def test_a_sparse_cloud_allows_every_join():
     gate = repair_gate(_box_reader(n=600))  # about one point per cube: readings unknown
     across_face = np.array([[-0.2, 0.0, 0.3], [0.2, 0.1, 0.3]])
@@ -105,20 +116,21 @@ def test_a_sparse_cloud_allows_every_join():
     assert empty([across_face]).tolist() == [True]
 
 
-def test_the_pipeline_gates_joins_only_with_the_cloud_check(monkeypatch):
+def test_the_pipeline_uses_the_cloud_only_with_the_cloud_check(monkeypatch):
     shape = box_shape(8000, 0, size=(1.2, 1.2, 0.6), offset=(-0.6, -0.6, -0.3))
     grid = encode(shape.curves, R)
-    calls = []
-    real = pipeline.repair_gate
+    calls = {"repair_gate": 0, "crease_paths": 0}
+    for name in calls:
+        real = getattr(pipeline, name)
 
-    def counting(reader):
-        calls.append(reader)
-        return real(reader)
+        def counting(reader, real=real, name=name):
+            calls[name] += 1
+            return real(reader)
 
-    monkeypatch.setattr(pipeline, "repair_gate", counting)
+        monkeypatch.setattr(pipeline, name, counting)
     pipeline.from_grid(grid, points=shape.points)
-    assert len(calls) == 1
-    pipeline.from_grid(grid, points=shape.points, check_options={"gate": False})
+    assert calls == {"repair_gate": 1, "crease_paths": 1}
+    pipeline.from_grid(grid, points=shape.points, check_options={"gate": False, "merge_crease": np.inf})
     pipeline.from_grid(grid, points=shape.points, check_options={"enabled": False})
     pipeline.from_grid(grid)
-    assert len(calls) == 1
+    assert calls == {"repair_gate": 1, "crease_paths": 1}

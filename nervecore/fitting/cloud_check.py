@@ -27,9 +27,11 @@ mistook for an edge) when
   (about 1: its angle does not depend on the ball), a blend grows with the ball (it turns more
   within a wider one); held-out spurious curves read a median 0.57, true ones 1.1.
 
-The same readings veto the refinement's joins before any curve is fitted
-(:func:`repair_gate`, ``gate``): a join whose middle lies on a flat face with no crease within
-``gate_reach`` l, or off the surface, is not made.
+The same readings guide the refinement before any curve is fitted: a join whose middle lies on
+a flat face with no crease within ``gate_reach`` l, or off the surface, is not made
+(:func:`repair_gate`, ``gate``), and two close parallel paths that both read at least
+``merge_crease`` where they lie are both kept by the multi-path merge (:func:`crease_paths`:
+a counterbore's two rims a cube apart, not a double track of one edge).
 
 Readings from balls of fewer than ``min_points`` points (sparse clouds) count as unknown; a
 curve with fewer than half of its readings known is unknown, and an unknown curve is kept. Measured on the held-out synthetic split (``benchmarks/crease_indicators.py``,
@@ -48,7 +50,8 @@ from ..input_policy import DEFAULT_VOXEL, reading_cube, voxel_representatives
 from ..metrics import resample
 from ..option_maps import with_defaults
 
-__all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_readings", "drop_flat_curves", "flat_or_blend", "repair_gate"]
+__all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_paths", "crease_readings", "drop_flat_curves", "flat_or_blend",
+           "repair_gate"]
 
 #: Options of :func:`drop_flat_curves` (lengths in cube edges l). ``near``: what a crease at
 #: the label rule's 20 degrees reads at l/2 (0.0067; 25 degrees 0.009, 30 degrees 0.012), so no
@@ -65,7 +68,9 @@ __all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_readings", "drop_flat_curves
 #: 0.00514 -> 0.00513 at 32768 points, 0.00654 -> 0.00649 at 16384, HD lower on every row; of
 #: the candidate joins with a middle, those >= 1.5 l from the GT read a median 0.024 within l,
 #: those on it 0.11. ``gate_near`` 0.02 refused twice the bad joins but more good ones and lost
-#: at 32768 points (0.00515).
+#: at 32768 points (0.00515). ``merge_crease`` 0.05 (a 60-degree crease reads about that), with
+#: :data:`nervecore.refine.prune.TWIN_SEPARATION`: 0.00510 -> 0.00508 at 32768 points, median
+#: 0.00067 -> 0.00065, HD and F1 no worse on any row; 0.03 gave 0.00510.
 CHECK_DEFAULTS: Dict[str, float] = {
     "enabled": True,
     "flat": 0.016,
@@ -84,6 +89,7 @@ CHECK_DEFAULTS: Dict[str, float] = {
     "gate_margin": 1.0,
     "gate_reach": 1.0,
     "gate_near": 0.0067,
+    "merge_crease": 0.05,
     "gate_off": 1.0,
 }
 
@@ -205,6 +211,21 @@ def repair_gate(reader: CloudReader):
         return ok & ~flat & ~off
 
     return gate
+
+
+def crease_paths(reader: CloudReader):
+    """A :data:`nervecore.refine.prune.Creased` from the cloud: a path lies on a crease when
+    the median variation where it lies (samples every l/2) reaches ``merge_crease`` (inf:
+    never, the paper's merge)."""
+    o, l = reader.options, reader.l
+
+    def creased(paths) -> np.ndarray:
+        if not len(paths):
+            return np.zeros(0, dtype=bool)
+        samples = [resample(np.asarray(p, dtype=np.float64), 0.5 * l) for p in paths]
+        return reader.readings(samples, flat=-np.inf, concentration=False)[:, 0] >= o["merge_crease"]
+
+    return creased
 
 
 def _median_if_known(values: np.ndarray) -> float:

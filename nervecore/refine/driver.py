@@ -19,7 +19,8 @@ each a function of its own, in rounds until a round changes nothing:
 6. :func:`close_ends` (``brep=True``, the paper's B-Rep option, off by default: no free ends): the ends still dangling are joined
    to the nearest end or vertex within ``delta_r`` (facing ends up to ``2 delta_r``);
 7. :func:`merge_multipaths`: the paper's step 3 - of several paths between the same two
-   endpoints closer than ``delta_p`` keep the shortest.
+   endpoints closer than ``delta_p`` keep the shortest (with crease evidence from the
+   caller, two that both lie on creases and are not one track stay).
 
 After the rounds, with ``brep=True`` the protruding paths still ending free are removed, once
 (the paper's B-Rep option), up to ``protrusion_max`` vertices long. Last, with ``restore``
@@ -49,18 +50,21 @@ from .cleanup import clean_graph, collapse_cycles
 from .gaps import Gate, bridge_ends, close_free_ends, reconnect_ends, trim_end_hooks
 from .graph import SimpleGraph
 from .options import RefineOptions
-from .prune import merge_paths, remove_protrusions
+from .prune import Creased, merge_paths, remove_protrusions
 from .restore import restore_lost_components
 
 __all__ = ["refine"]
 
 
-def refine(pwl: PWL, resolution: int, gate: Optional[Gate] = None, **options) -> PWL:
+def refine(pwl: PWL, resolution: int, gate: Optional[Gate] = None, creased: Optional[Creased] = None,
+           **options) -> PWL:
     """Refine a PWL graph to a fixed point of the steps in the module docstring.
 
     ``options`` override :data:`DEFAULTS` (unknown names raise ``ValueError``). ``gate`` (a
     :data:`~nervecore.refine.gaps.Gate`) may veto the joins of reconnection and bridging,
-    e.g. those the cloud shows crossing a flat face. Never raises
+    e.g. those the cloud shows crossing a flat face; ``creased`` (a
+    :data:`~nervecore.refine.prune.Creased`) lets the multi-path merge keep two close paths
+    that both lie on creases (a counterbore's two rims). Never raises
     on a valid :class:`PWL` and always terminates: every step is a finite pass, and the
     rounds stop when a round changes nothing or after ``max_rounds``.
     """
@@ -70,15 +74,16 @@ def refine(pwl: PWL, resolution: int, gate: Optional[Gate] = None, **options) ->
         raise ValueError(f"resolution must be a positive int, got {resolution!r}")
     o = RefineOptions.build(int(resolution), **options)
     cleaned = clean_graph(pwl, o.merge_tol_len)
-    out = refine_graph(cleaned, o, gate).to_pwl()
+    out = refine_graph(cleaned, o, gate, creased).to_pwl()
     if o.restore:
         out = restore_lost_components(cleaned.to_pwl(), out, o.restore_near_len, o.restore_min_vertices)
     return out
 
 
-def refine_graph(g: SimpleGraph, o: RefineOptions, gate: Optional[Gate] = None) -> SimpleGraph:
+def refine_graph(g: SimpleGraph, o: RefineOptions, gate: Optional[Gate] = None,
+                 creased: Optional[Creased] = None) -> SimpleGraph:
     """The rounds of repairs of :func:`refine` on a clean graph ``g`` with options ``o`` (and
-    the joins' ``gate``, None: every join the rules find)."""
+    the joins' ``gate`` and the merge's ``creased``; None: the graph's own rules)."""
     steps = [lambda g: collapse_cycles(g, o.cycle_radius_len)]
     if o.hooks:
         steps.append(lambda g: trim_end_hooks(g, o.hook_angle))
@@ -90,7 +95,7 @@ def refine_graph(g: SimpleGraph, o: RefineOptions, gate: Optional[Gate] = None) 
     ]
     if o.brep:
         steps.append(lambda g: close_free_ends(g, o.delta_r_len, o.tangent_steps, o.consistency, o.bridge_tol_len))
-    steps += [lambda g: remove_protrusions(g, o.n_p, brep=False), lambda g: merge_paths(g, o.delta_p_len)]
+    steps += [lambda g: remove_protrusions(g, o.n_p, brep=False), lambda g: merge_paths(g, o.delta_p_len, creased)]
     # Rounds of repairs until a round changes nothing. They terminate: each step is a finite
     # pass, and the loop is capped at max_rounds anyway. Steps return their input object
     # unchanged when they have nothing to do, which is how changes are detected. A step is
@@ -114,5 +119,5 @@ def refine_graph(g: SimpleGraph, o: RefineOptions, gate: Optional[Gate] = None) 
         # leave a new free end there, and peeling again would eat the real curve behind it.
         h = remove_protrusions(g, o.n_p, brep=True, brep_max=o.protrusion_max)
         if h is not g:
-            g = merge_paths(h, o.delta_p_len)
+            g = merge_paths(h, o.delta_p_len, creased)
     return g

@@ -3,7 +3,7 @@ of several close paths between the same two junctions the shortest kept."""
 
 from __future__ import annotations
 
-from typing import Dict, List
+from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -12,7 +12,7 @@ from .graph import SimpleGraph, group_ints, public_result, row_norms, unique_int
 from .options import DEFAULTS
 
 __all__ = ["remove_spurs", "remove_protrusions", "merge_multipaths", "merge_paths", "closer_than", "mean_distance",
-           "WALK_MAX_N_P"]
+           "WALK_MAX_N_P", "Creased", "TWIN_SEPARATION"]
 
 #: Spur limits n_p up to this are found by walks of n_p - 2 edges from the free ends
 #: (``method="auto"``); longer limits by the path summary (one decomposition, not n_p moves).
@@ -95,8 +95,23 @@ def remove_spurs(pwl: PWL, resolution: int, n_p: int = DEFAULTS["n_p"], brep: bo
     return public_result(pwl, g, remove_protrusions(g, n_p, brep, isolated, brep_max))
 
 
-def merge_paths(g: SimpleGraph, lim: float) -> SimpleGraph:
-    """:func:`merge_multipaths` on a simple graph, ``lim`` = delta_p l in grid units."""
+#: Crease evidence for the multi-path merge: given paths as polylines (each (k, 3), grid units),
+#: (n,) bools - True where the path itself lies on a crease. Two close paths that both do are
+#: two true curves (a counterbore's two rims a cube apart), not a double track of one.
+Creased = Callable[[Sequence[np.ndarray]], np.ndarray]
+
+
+#: Two close paths that both lie on creases are both kept only when at least this fraction of
+#: ``delta_p`` apart (symmetric mean distance): closer, they are two tracks along one crease.
+#: 0.7 chosen on the held-out split (0.5 / 0.7 / 0.8 / 0.9: parametric CD at 32768 points
+#: 0.00513 / 0.00508 / 0.00509 / 0.00510; without the test 0.00516).
+TWIN_SEPARATION = 0.7
+
+
+def merge_paths(g: SimpleGraph, lim: float, creased: Optional[Creased] = None) -> SimpleGraph:
+    """:func:`merge_multipaths` on a simple graph, ``lim`` = delta_p l in grid units; with
+    ``creased`` (:data:`Creased`), a close path is kept when it and the kept path it is close
+    to both lie on creases at least :data:`TWIN_SEPARATION` ``lim`` apart."""
     if g.multipaths_fixed(lim):
         return g  # this step's own output, known to be its fixed point (see below)
     deg = g.degrees()
@@ -142,10 +157,17 @@ def merge_paths(g: SimpleGraph, lim: float) -> SimpleGraph:
     groups: Dict[int, List[int]] = {}
     for p, grp in zip(multi.tolist(), inv[grouped].tolist()):
         groups.setdefault(grp, []).append(p)
+    crease: Dict[int, bool] = {}
+    if creased is not None:
+        asked = sorted({p for paths in groups.values() for p in paths})
+        if asked:
+            crease = dict(zip(asked, np.asarray(creased([pts[p] for p in asked]), dtype=bool).tolist()))
     for paths in groups.values():
         kept: List[int] = []
         for p in sorted(paths, key=length.__getitem__):  # shortest first (stable: ties by path)
-            if any(closer_than(pts[p], pts[q], lim) for q in kept):
+            if any(closer_than(pts[p], pts[q], lim) and not (crease.get(p, False) and crease.get(q, False)
+                                                              and mean_distance(pts[p], pts[q]) >= TWIN_SEPARATION * lim)
+                   for q in kept):
                 drop[p] = True
             else:
                 kept.append(p)
