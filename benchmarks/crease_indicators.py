@@ -111,7 +111,7 @@ def parse_rule(text: str):
     pipeline's three readings, :func:`nervecore.fitting.crease_readings`: the variation where the
     curve lies, the largest within 2 l, and its concentration, below H, N and C) or ``gG`` (the
     curve at least G l long) and ``bB`` (a circle's or an arc's radius at least B l; other kinds
-    always); ``h0.016&n0.0067|g3&b2&h0.03&n0.05&c0.8`` is the pipeline's default check. Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
+    always); ``h0.016&n0.0067|g3&b2&h0.03&n0.08&c0.8`` is the pipeline's default check. Unknown readings (NaN) never drop. ``"v0.008"`` = the old rule."""
     keys = {"v": "v_half", "r": "ratio", "p": "conf", "n": "near", "h": "here", "c": "concentration", "g": "length", "b": "radius"}
     terms = []
     for term in text.split("|"):

@@ -9,7 +9,7 @@ from nervecore.fitting import flat_or_blend
 
 from .benchmark_module import load_benchmark
 
-DEFAULT_RULE = "h0.016&n0.0067|g3&b2&h0.03&n0.05&c0.8"
+DEFAULT_RULE = "h0.016&n0.0067|g3&b2&h0.03&n0.08&c0.8"
 reading = st.one_of(st.just(float("nan")), st.floats(0.0, 0.2))
 
 

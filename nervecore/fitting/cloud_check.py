@@ -20,7 +20,7 @@ mistook for an edge) when
   ``wide_radius`` holds the curve's own turn - a small hole's far side - and the test below
   would read any rim as spread out),
 * the variation where it lies is below ``blend_here`` and the largest within ``reach`` l below
-  ``blend_near`` (about a 50-degree crease: curved, not a strong edge), and
+  ``blend_near`` (about a 70-degree crease: curved, no strong edge), and
 * the variation is spread out: at the cloud point of largest variation within ``reach`` l,
   the variation within l/2 is below ``blend_concentration`` times the one within
   ``wide_radius`` l (the median along the curve). A crease reads the same at both radii
@@ -63,7 +63,11 @@ __all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_paths", "crease_readings", "
 #: the same split (README): its thresholds sit on a plateau (``blend_here`` 0.025-0.04,
 #: ``blend_near`` 0.05-0.06, ``blend_concentration`` 0.8-0.9 and ``blend_min_length`` 2-4 l
 #: move param CD at 32768 points by under 3 %); the length guard keeps short chords of
-#: shallow creases, whose few readings look like a blend's. ``gate_*`` (:func:`repair_gate`), on
+#: shallow creases, whose few readings look like a blend's. ``blend_near`` 0.08 since 2026-12-24's
+#: third session (was 0.05), re-chosen with the cloud in the refinement: 32768 points 0.00508 ->
+#: 0.00494, HD 0.1426 -> 0.1394, F1 0.663 -> 0.664, 16384 points 0.00645 -> 0.00643, other rows
+#: unchanged; 0.07 / 0.10 / 0.13 gave 0.00499 / 0.00494 / 0.00493 (per part: 15 gain -0.062,
+#: 5 lose +0.016, a shallow true arc of a turned part among them). ``gate_*`` (:func:`repair_gate`), on
 #: the same split, whole pipeline (README "Checking joins against the cloud"): parametric CD
 #: 0.00514 -> 0.00513 at 32768 points, 0.00654 -> 0.00649 at 16384, HD lower on every row; of
 #: the candidate joins with a middle, those >= 1.5 l from the GT read a median 0.024 within l,
@@ -80,7 +84,7 @@ CHECK_DEFAULTS: Dict[str, float] = {
     "min_points": 6,
     "voxel": DEFAULT_VOXEL,
     "blend_here": 0.03,
-    "blend_near": 0.05,
+    "blend_near": 0.08,
     "blend_concentration": 0.8,
     "blend_min_length": 3.0,
     "blend_min_radius": 2.0,
