@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from nervecore import PWL, refine
-from nervecore.fitting.cloud_check import CloudReader, crease_paths, repair_gate
-from nervecore import encode
 import nervecore.pipeline as pipeline
+from nervecore import encode, refine
+from nervecore.fitting.cloud_check import CloudReader, crease_paths, repair_gate
 
 from .shapes import box_shape
 from .test_refine import graph, line_pts, random_graphs
