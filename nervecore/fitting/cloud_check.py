@@ -139,6 +139,8 @@ class CloudReader:
         ``blend_here``) the median largest variation within ``reach`` l (default ``reach``);
         and, with ``concentration``, for those below ``blend_near`` the median concentration.
         NaN where unknown or not needed (empty samples: unknown)."""
+        from ..network.variation import surface_variation
+
         o = self.options
         flat = max(o["flat"], o["blend_here"]) if flat is None else flat
         reach = o["reach"] if reach is None else reach
@@ -160,8 +162,6 @@ class CloudReader:
                 continue
             todo = sorted(set(best[best >= 0].tolist()) - set(self._wide))
             if todo:
-                from ..network.variation import surface_variation
-
                 w, n = surface_variation(cloud, o["wide_radius"] * self.l, at=cloud[todo], tree=tree)
                 self._wide.update(zip(todo, np.where(n >= o["min_points"], w, np.nan).tolist()))
             w = np.array([self._wide[j] if j >= 0 else np.nan for j in best.tolist()])
@@ -182,9 +182,10 @@ def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **o
     concentration (at that largest reading's point, the variation within ``radius`` l over the
     one within ``wide_radius`` l). NaN where unknown or not needed; on the grid-frame ``cloud``
     (N, 3) thinned by the input policy (:meth:`CloudReader.readings`)."""
-    reader = CloudReader(cloud, resolution, **options)
     if not curves:
+        _options(options)  # unknown options fail even without curves
         return np.full((0, 3), np.nan)
+    reader = CloudReader(cloud, resolution, **options)
     return reader.readings(reader.curve_samples(curves))
 
 

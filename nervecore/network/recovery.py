@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..input_policy import reading_cube
 from ..option_maps import with_defaults
-from .variation import variation_at
+from .variation import _variation_of_moments, variation_at
 
 __all__ = ["RECOVERY_DEFAULTS", "cloud_noise", "recovery_options", "recovered_cubes"]
 
@@ -97,8 +97,6 @@ def cloud_noise(points: np.ndarray, samples: int = 1000, k: int = 6, tree: Optio
     at = np.unique(np.linspace(0, n - 1, min(samples, n)).astype(np.int64))
     tree = cKDTree(pts) if tree is None else tree
     _, nn = tree.query(pts[at], k)
-    x = pts[nn] - pts[nn].mean(axis=1, keepdims=True)
-    ev = np.linalg.eigvalsh(np.einsum("mki,mkj->mij", x, x))
-    total = ev.sum(axis=1)
-    v = np.where(total > 1e-30, np.clip(ev[:, 0], 0.0, None) / np.maximum(total, 1e-30), 0.0)
+    x = pts[nn] - pts[nn].mean(axis=1, keepdims=True)  # each neighbourhood about its own mean
+    v = _variation_of_moments(np.full(len(x), float(k)), np.zeros((len(x), 3)), np.einsum("mki,mkj->mij", x, x))
     return float(np.median(v))
