@@ -16,7 +16,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .curves import Curve
-from .fitting import drop_flat_curves, extract_curves
+from .fitting import drop_curve_edges, extract_curves, flat_curve_flags
 from .fitting.cloud_check import CHECK_DEFAULTS, CloudReader, crease_paths, repair_gate
 from .option_maps import with_defaults
 from .grid import PWL, NerveGrid, to_pwl
@@ -30,7 +30,9 @@ class Result:
     """What the pipeline produced.
 
     ``grid`` stays in the grid frame (``grid.transform`` maps the input frame into it);
-    ``pwl``, ``raw_pwl`` and ``curves`` are in the input's frame. ``timings`` are seconds.
+    ``pwl``, ``raw_pwl`` and ``curves`` are in the input's frame. ``raw_pwl`` is the grid's own
+    PWL graph, ``pwl`` the refined one less the edges of the curves the cloud check dropped
+    (what the curves show). ``timings`` are seconds.
     """
 
     grid: NerveGrid
@@ -125,8 +127,9 @@ def from_grid(
     """Decode, refine and fit a grid; outputs are mapped back through ``grid.transform``.
 
     With the raw cloud ``points`` (N, 3, the frame the grid was predicted from), the fitted
-    curves are checked against it (:func:`nervecore.fitting.drop_flat_curves`: a curve on a
-    flat surface with no crease near it or along a blend is dropped; ``check_options`` override
+    curves are checked against it (:func:`nervecore.fitting.flat_curve_flags`: a curve on a
+    flat surface with no crease near it or along a blend is dropped, and its edges leave the
+    refined PWL graph, :func:`nervecore.fitting.drop_curve_edges`; ``check_options`` override
     :data:`nervecore.fitting.CHECK_DEFAULTS`, ``{"enabled": False}`` keeps every curve)."""
     if not isinstance(grid, NerveGrid):
         raise TypeError(f"from_grid expects a NerveGrid, got {type(grid).__name__}")
@@ -147,7 +150,10 @@ def from_grid(
     t3 = time.perf_counter()
     timings = {"to_pwl": t1 - t0, "refine": t2 - t_read, "extract_curves": t3 - t2}
     if reader is not None:
-        curves, _ = drop_flat_curves(curves, points, norm, grid.resolution, reader=reader, **check)
+        drop = flat_curve_flags(curves, points, norm, grid.resolution, reader=reader, **check)
+        dropped = [c for c, d in zip(curves, drop) if d]
+        curves = [c for c, d in zip(curves, drop) if not d]
+        refined = drop_curve_edges(refined, curves, dropped, grid.resolution)
         timings["cloud_check"] = time.perf_counter() - t3 + (t_read - t1)
     if not norm.is_identity:
         curves = [c.transformed(norm.to_input, 1.0 / norm.scale) for c in curves]

@@ -168,3 +168,92 @@ def test_a_finer_model_reads_the_cloud_at_the_32_cube_scale():
     along = _line([x, -0.4, z], [x, 0.4, z])
     assert np.array_equal(crease_readings([along], blend, 64), crease_readings([along], blend, 32), equal_nan=True)
     assert drop_flat_curves([along], blend, IDENTITY, 64) == ([], 1)
+
+
+def _chain(a, b, n: int = 12):
+    """(vertices (n, 3), edges (n - 1, 2)) of a straight chain from ``a`` to ``b``."""
+    v = np.linspace(np.asarray(a, float), np.asarray(b, float), n)
+    return v, np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+
+
+def _graph(*chains, isolated=()):
+    from nervecore.grid import PWL
+
+    vs, es, base = [], [], 0
+    for v, e in chains:
+        vs.append(v)
+        es.append(e + base)
+        base += len(v)
+    vs.append(np.asarray(isolated, float).reshape(-1, 3))
+    return PWL(np.concatenate(vs), np.concatenate(es))
+
+
+def test_the_dropped_curves_edges_leave_the_graph():
+    from nervecore.fitting import drop_curve_edges
+
+    kept_v, kept_e = _chain([-0.6, -0.9, 0.3], [0.6, -0.9, 0.3])
+    gone_v, gone_e = _chain([-0.5, -0.2, 0.3], [0.5, 0.3, 0.3])
+    lone = [[0.0, 0.0, -0.3]]  # an isolated vertex stays as it was
+    pwl = _graph((kept_v, kept_e), (gone_v, gone_e), isolated=lone)
+    kept, gone = _line(kept_v[0], kept_v[-1]), _line(gone_v[0], gone_v[-1])
+    out = drop_curve_edges(pwl, [kept], [gone], R)
+    assert out.num_edges == len(kept_e)
+    np.testing.assert_array_equal(out.vertices, np.concatenate([kept_v, lone]))
+    np.testing.assert_array_equal(out.edges, kept_e)
+    assert drop_curve_edges(pwl, [kept, gone], [], R) is pwl  # nothing dropped: the same graph
+    # A dropped curve farther than the reach takes nothing; a kept curve nearer keeps its edges.
+    far = _line(np.add(gone_v[0], [0, 0, 3 * L]), np.add(gone_v[-1], [0, 0, 3 * L]))
+    assert drop_curve_edges(pwl, [kept], [far], R).num_edges == pwl.num_edges
+    assert drop_curve_edges(pwl, [kept, gone], [far], R).num_edges == pwl.num_edges
+    beside = _line(np.add(gone_v[0], [0, 0, 0.4 * L]), np.add(gone_v[-1], [0, 0, 0.4 * L]))
+    assert drop_curve_edges(pwl, [kept, gone], [beside], R).num_edges == pwl.num_edges
+    assert drop_curve_edges(pwl, [kept], [beside], R).num_edges == len(kept_e)
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data())
+def test_dropping_curve_edges_only_removes_edges_near_dropped_curves(data):
+    from nervecore.fitting import drop_curve_edges
+
+    rng = np.random.default_rng(data.draw(st.integers(0, 10**6)))
+    chains = [_chain(*rng.uniform(-0.9, 0.9, (2, 3)), n=int(rng.integers(2, 15))) for _ in range(data.draw(st.integers(1, 5)))]
+    isolated = rng.uniform(-0.9, 0.9, (int(rng.integers(0, 3)), 3))
+    pwl = _graph(*chains, isolated=isolated)
+    lines = [_line(v[0], v[-1]) for v, _ in chains]
+    flags = data.draw(st.lists(st.booleans(), min_size=len(lines), max_size=len(lines)))
+    kept = [c for c, f in zip(lines, flags) if not f]
+    gone = [c for c, f in zip(lines, flags) if f]
+    out = drop_curve_edges(pwl, kept, gone, R)
+    pairs = lambda g: {tuple(sorted(map(tuple, g.vertices[e].round(12).tolist()))) for e in g.edges}
+    before, after = pairs(pwl), pairs(out)
+    assert after <= before  # edges keep their ends, none is added
+    near_gone = lambda p: min(np.linalg.norm(c.sample(400) - p, axis=1).min() for c in gone) <= L + 1e-9
+    for a, b in before - after:
+        assert gone and near_gone(0.5 * (np.array(a) + np.array(b)))
+    deg = out.degrees()
+    lone_out = {tuple(x) for x in out.vertices[deg == 0].round(12).tolist()}
+    assert lone_out == {tuple(x) for x in isolated.round(12).tolist()}  # only the input's isolated vertices
+    if not gone:
+        assert out is pwl
+
+
+def test_from_grid_takes_the_dropped_curves_edges_from_its_pwl():
+    from nervecore.evaluation import gt_predictor
+
+    shape = box_shape(40000, seed=2, size=(1.6, 1.2, 0.8), samples=32)
+    allc = np.concatenate(shape.curves)
+    lo, hi = allc.min(axis=0), allc.max(axis=0)
+    a, b = lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)
+    spurious = np.linspace([a[0], a[1], hi[2]], [b[0], b[1], hi[2]], 32)  # across the flat top face
+    grid = gt_predictor(R)(shape.points, list(shape.curves) + [spurious])
+    plain = from_grid(grid)
+    checked = from_grid(grid, points=shape.points)
+    assert len(plain.curves) > len(checked.curves) == 12
+    mid = lambda r: 0.5 * (r.pwl.vertices[r.pwl.edges[:, 0]] + r.pwl.vertices[r.pwl.edges[:, 1]])
+    inner = lambda r: ((mid(r)[:, :2] > lo[:2] + 0.15 * (hi - lo)[:2]) & (mid(r)[:, :2] < hi[:2] - 0.15 * (hi - lo)[:2]))
+    off_face_edge = lambda r: inner(r).all(axis=1).sum()  # away from the box's rims
+    assert off_face_edge(plain) > 10 and off_face_edge(checked) == 0
+    assert checked.pwl.num_edges < plain.pwl.num_edges
+    assert (checked.pwl.degrees() > 0).all()  # no vertex left behind by the dropped edges
+    unchecked = from_grid(grid, points=shape.points, check_options={"enabled": False})
+    assert unchecked.pwl.num_edges == plain.pwl.num_edges

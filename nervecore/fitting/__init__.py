@@ -11,11 +11,12 @@
   :func:`fit_line`, :func:`fit_arc`, :func:`fit_circle` (``primitives``), :func:`fit_bspline`;
   sharp corners (``corners``). Where a fast kernel exists, ``version=`` picks it;
 - :func:`drop_flat_curves` (``cloud_check``): fitted curves checked against the point cloud,
-  those on a flat surface with no crease near them or along a blend dropped (:func:`flat_or_blend`).
+  those on a flat surface with no crease near them or along a blend dropped (:func:`flat_or_blend`,
+  :func:`flat_curve_flags`), and their edges taken from the PWL graph (:func:`drop_curve_edges`).
 """
 
 from .bspline import fit_bspline, spline_stays_near
-from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_flat_curves, flat_or_blend
+from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_curve_edges, drop_flat_curves, flat_curve_flags, flat_or_blend
 from .corners import corner_indices
 from .extraction import extract_curves
 from .fit import Fit, Piece
@@ -32,7 +33,9 @@ __all__ = [
     "Piece",
     "corner_indices",
     "crease_readings",
+    "drop_curve_edges",
     "drop_flat_curves",
+    "flat_curve_flags",
     "flat_or_blend",
     "extract_curves",
     "fit_arc",

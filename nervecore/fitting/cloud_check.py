@@ -46,12 +46,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..curves import Curve
+from ..grid import PWL, cube_size
 from ..input_policy import DEFAULT_VOXEL, reading_cube, voxel_representatives
 from ..metrics import resample
 from ..option_maps import with_defaults
 
-__all__ = ["CHECK_DEFAULTS", "CloudReader", "crease_paths", "crease_readings", "drop_flat_curves", "flat_or_blend",
-           "repair_gate"]
+__all__ = ["CHECK_DEFAULTS", "EDGE_REACH", "CloudReader", "crease_paths", "crease_readings", "drop_curve_edges",
+           "drop_flat_curves", "flat_curve_flags", "flat_or_blend", "repair_gate"]
 
 #: Options of :func:`drop_flat_curves` (lengths in cube edges l). ``near``: what a crease at
 #: the label rule's 20 degrees reads at l/2 (0.0067; 25 degrees 0.009, 30 degrees 0.012), so no
@@ -240,23 +241,68 @@ def _median_if_known(values: np.ndarray) -> float:
     return float(np.median(values[known])) if known.sum() * 2 >= len(values) and known.any() else np.nan
 
 
-def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolution: int,
-                     reader: Optional[CloudReader] = None, **options) -> Tuple[List[Curve], int]:
-    """(kept curves, number dropped): grid-frame ``curves`` checked against the raw cloud
-    ``points`` (N, 3, the input frame; ``transform`` its grid normalisation) as the module
-    docstring says (``reader``: the cloud already prepared, :meth:`CloudReader.from_points`).
-    ``enabled=False`` keeps every curve."""
+def flat_curve_flags(curves: List[Curve], points: np.ndarray, transform, resolution: int,
+                     reader: Optional[CloudReader] = None, **options) -> np.ndarray:
+    """(len(curves),) bool: which grid-frame ``curves`` the check drops, read against the raw
+    cloud ``points`` (N, 3, the input frame; ``transform`` its grid normalisation) as the
+    module docstring says (``reader``: the cloud already prepared,
+    :meth:`CloudReader.from_points`). ``enabled=False`` drops none."""
     o = _options(options)
     if not o["enabled"] or not curves:
-        return list(curves), 0
+        return np.zeros(len(curves), dtype=bool)
     if reader is None:
         reader = CloudReader.from_points(points, transform, resolution, **options)
     readings = reader.readings(reader.curve_samples(curves))
     per_l = 1.0 / reading_cube(resolution)
     lengths = np.array([c.length for c in curves]) * per_l
     radii = np.array([c.params["radius"] if c.kind in ("circle", "arc") else np.inf for c in curves]) * per_l
-    drop = flat_or_blend(readings, lengths, o, radii=radii)
+    return flat_or_blend(readings, lengths, o, radii=radii)
+
+
+def drop_flat_curves(curves: List[Curve], points: np.ndarray, transform, resolution: int,
+                     reader: Optional[CloudReader] = None, **options) -> Tuple[List[Curve], int]:
+    """(kept curves, number dropped): :func:`flat_curve_flags` applied."""
+    drop = flat_curve_flags(curves, points, transform, resolution, reader=reader, **options)
     return [c for c, d in zip(curves, drop) if not d], int(drop.sum())
+
+
+#: How far (cube edges l) an edge's midpoint may lie from a dropped curve for
+#: :func:`drop_curve_edges` to count it as that curve's: a curve is fitted to its path's
+#: vertices within the fit tolerances (well under l), so 1 l holds every edge of the path.
+EDGE_REACH = 1.0
+
+
+def drop_curve_edges(pwl: PWL, kept: List[Curve], dropped: List[Curve], resolution: int,
+                     reach: float = EDGE_REACH) -> PWL:
+    """The graph ``pwl`` less the edges of the ``dropped`` curves (all in one frame, the grid's):
+    an edge goes when its midpoint lies within ``reach`` l of a dropped curve and nearer to it
+    than to every ``kept`` curve; vertices left without edges go with them (vertices that had
+    none stay). So the PWL graph an output holds shows what its curves show, not the spurious
+    pieces the cloud check removed from them."""
+    if not dropped or pwl.num_edges == 0:
+        return pwl
+    l = cube_size(resolution)
+    v, e = pwl.vertices, pwl.edges
+    mid = 0.5 * (v[e[:, 0]] + v[e[:, 1]])
+
+    def distance(curves: List[Curve]) -> np.ndarray:
+        if not curves:
+            return np.full(len(mid), np.inf)
+        samples = np.concatenate([c.sample(max(2, int(np.ceil(c.length / (0.25 * l))) + 1)) for c in curves])
+        return cKDTree(samples).query(mid)[0]
+
+    d_drop = distance(dropped)
+    gone = (d_drop <= reach * l) & (d_drop < distance(kept))
+    if not gone.any():
+        return pwl
+    had = np.zeros(pwl.num_vertices, dtype=bool)
+    had[e.ravel()] = True
+    keep_e = e[~gone]
+    has = np.zeros(pwl.num_vertices, dtype=bool)
+    has[keep_e.ravel()] = True
+    keep_v = has | ~had
+    new_id = np.cumsum(keep_v) - 1
+    return PWL(v[keep_v], new_id[keep_e])
 
 
 def flat_or_blend(readings: np.ndarray, lengths: np.ndarray, options: Optional[dict] = None,
