@@ -47,6 +47,8 @@ class ShapeScore:
     D_p: float = float("nan")
     pwl_cd: float = float("nan")
     pwl_hd: float = float("nan")
+    graph_cd: float = float("nan")  # the output's PWL graph (Result.pwl: refined, less dropped curves)
+    graph_hd: float = float("nan")
     param_cd: float = float("nan")
     param_hd: float = float("nan")
     curves: int = 0
@@ -178,8 +180,11 @@ def evaluate_shape(name: str, points: np.ndarray, curves: List[np.ndarray], pred
     # its edges resampled (the protocol), not its isolated cubes - those are no curve, and as
     # loose points they cover missed GT curves cheaply (on the held-out split they lowered
     # the mean PWL CD from 0.0082 to 0.0074). "param" is the end product, after refinement
-    # and fitting.
+    # and fitting; "graph" the PWL graph an output file holds (refined, less the edges of the
+    # curves the cloud check dropped).
     score.pwl_cd, score.pwl_hd = curve_distances(result.raw_pwl.sample(SPACING, include_isolated=False), gt_pts)
+    if result.pwl.num_edges:  # what a written output's PWL graph holds
+        score.graph_cd, score.graph_hd = curve_distances(result.pwl.sample(SPACING, include_isolated=False), gt_pts)
     score.curves = len(result.curves)
     each = curve_samples(result.curves)
     if each:
@@ -205,7 +210,7 @@ def evaluate(shapes: Iterable, predict: Predictor, noise: float = 0.0,
     return scores
 
 
-_COLUMNS = ("R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_hd", "param_cd", "param_hd", "inst_p", "inst_r",
+_COLUMNS = ("R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_hd", "graph_cd", "graph_hd", "param_cd", "param_hd", "inst_p", "inst_r",
             "inst_f1", "seconds")
 _MEDIANS = ("pwl_cd", "param_cd")
 
@@ -244,6 +249,8 @@ _CELLS = {
     "pwl_cd": ("PWL CD", "{:.5f}"),
     "pwl_cd_median": ("PWL CD med", "{:.5f}"),
     "pwl_hd": ("PWL HD", "{:.4f}"),
+    "graph_cd": ("graph CD", "{:.5f}"),
+    "graph_hd": ("graph HD", "{:.4f}"),
     "param_cd": ("param CD", "{:.5f}"),
     "param_cd_median": ("param CD med", "{:.5f}"),
     "param_hd": ("param HD", "{:.4f}"),
@@ -252,9 +259,10 @@ _CELLS = {
     "inst_f1": ("inst F1", "{:.3f}"),
     "seconds": ("s/shape", "{:.3f}"),
 }
-TABLE_COLUMNS = ("shapes", "fail", "R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_cd_median", "pwl_hd", "param_cd",
-                 "param_cd_median", "param_hd", "inst_p", "inst_r", "inst_f1", "seconds")
-CURVE_COLUMNS = ("shapes", "fail", "pwl_cd", "pwl_cd_median", "pwl_hd", "param_cd", "param_cd_median", "param_hd",
+TABLE_COLUMNS = ("shapes", "fail", "R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_cd_median", "pwl_hd", "graph_cd",
+                 "graph_hd", "param_cd", "param_cd_median", "param_hd", "inst_p", "inst_r", "inst_f1", "seconds")
+CURVE_COLUMNS = ("shapes", "fail", "pwl_cd", "pwl_cd_median", "pwl_hd", "graph_cd", "graph_hd", "param_cd",
+                 "param_cd_median", "param_hd",
                  "inst_p", "inst_r", "inst_f1")
 
 

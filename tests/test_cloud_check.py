@@ -257,3 +257,22 @@ def test_from_grid_takes_the_dropped_curves_edges_from_its_pwl():
     assert (checked.pwl.degrees() > 0).all()  # no vertex left behind by the dropped edges
     unchecked = from_grid(grid, points=shape.points, check_options={"enabled": False})
     assert unchecked.pwl.num_edges == plain.pwl.num_edges
+
+
+def test_eval_scores_the_written_graph_beside_the_networks():
+    from nervecore.evaluation import curve_distances, evaluate_shape, format_table, gt_predictor, summarise, SPACING, resample
+
+    shape = box_shape(40000, seed=2, size=(1.6, 1.2, 0.8), samples=32)
+    allc = np.concatenate(shape.curves)
+    lo, hi = allc.min(axis=0), allc.max(axis=0)
+    a, b = lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)
+    spurious = np.linspace([a[0], a[1], hi[2]], [b[0], b[1], hi[2]], 32)
+    grid = gt_predictor(R)(shape.points, list(shape.curves) + [spurious])
+    checked = evaluate_shape("box", shape.points, shape.curves, lambda p, c: grid)
+    unchecked = evaluate_shape("box", shape.points, shape.curves, lambda p, c: grid, check_options={"enabled": False})
+    gt = np.concatenate([resample(c, SPACING) for c in shape.curves])
+    result = from_grid(grid, points=shape.points)
+    assert checked.graph_cd == pytest.approx(curve_distances(result.pwl.sample(SPACING, include_isolated=False), gt)[0])
+    assert checked.graph_cd < 0.2 * unchecked.graph_cd  # the spurious piece is gone from the graph
+    assert checked.pwl_cd == unchecked.pwl_cd  # the network's own graph, as before
+    assert "graph CD" in format_table(summarise([checked]))
