@@ -210,8 +210,8 @@ def evaluate(shapes: Iterable, predict: Predictor, noise: float = 0.0,
     return scores
 
 
-_COLUMNS = ("R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_hd", "graph_cd", "graph_hd", "param_cd", "param_hd", "inst_p", "inst_r",
-            "inst_f1", "seconds")
+_COLUMNS = ("R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_hd", "graph_cd", "graph_hd", "param_cd", "param_hd",
+            "inst_p", "inst_r", "inst_f1", "seconds")
 _MEDIANS = ("pwl_cd", "param_cd")
 
 
@@ -262,8 +262,7 @@ _CELLS = {
 TABLE_COLUMNS = ("shapes", "fail", "R_o", "P_o", "C_e", "D_p", "pwl_cd", "pwl_cd_median", "pwl_hd", "graph_cd",
                  "graph_hd", "param_cd", "param_cd_median", "param_hd", "inst_p", "inst_r", "inst_f1", "seconds")
 CURVE_COLUMNS = ("shapes", "fail", "pwl_cd", "pwl_cd_median", "pwl_hd", "graph_cd", "graph_hd", "param_cd",
-                 "param_cd_median", "param_hd",
-                 "inst_p", "inst_r", "inst_f1")
+                 "param_cd_median", "param_hd", "inst_p", "inst_r", "inst_f1")
 
 
 def _markdown(head: List[str], rows: List[List[str]], left: int = 1) -> str:

@@ -216,7 +216,8 @@ def test_dropping_curve_edges_only_removes_edges_near_dropped_curves(data):
     from nervecore.fitting import drop_curve_edges
 
     rng = np.random.default_rng(data.draw(st.integers(0, 10**6)))
-    chains = [_chain(*rng.uniform(-0.9, 0.9, (2, 3)), n=int(rng.integers(2, 15))) for _ in range(data.draw(st.integers(1, 5)))]
+    count = data.draw(st.integers(1, 5))
+    chains = [_chain(*rng.uniform(-0.9, 0.9, (2, 3)), n=int(rng.integers(2, 15))) for _ in range(count)]
     isolated = rng.uniform(-0.9, 0.9, (int(rng.integers(0, 3)), 3))
     pwl = _graph(*chains, isolated=isolated)
     lines = [_line(v[0], v[-1]) for v, _ in chains]
@@ -260,7 +261,8 @@ def test_from_grid_takes_the_dropped_curves_edges_from_its_pwl():
 
 
 def test_eval_scores_the_written_graph_beside_the_networks():
-    from nervecore.evaluation import curve_distances, evaluate_shape, format_table, gt_predictor, summarise, SPACING, resample
+    from nervecore.evaluation import (SPACING, curve_distances, evaluate_shape, format_table, gt_predictor, resample,
+                                      summarise)
 
     shape = box_shape(40000, seed=2, size=(1.6, 1.2, 0.8), samples=32)
     allc = np.concatenate(shape.curves)
@@ -269,7 +271,8 @@ def test_eval_scores_the_written_graph_beside_the_networks():
     spurious = np.linspace([a[0], a[1], hi[2]], [b[0], b[1], hi[2]], 32)
     grid = gt_predictor(R)(shape.points, list(shape.curves) + [spurious])
     checked = evaluate_shape("box", shape.points, shape.curves, lambda p, c: grid)
-    unchecked = evaluate_shape("box", shape.points, shape.curves, lambda p, c: grid, check_options={"enabled": False})
+    unchecked = evaluate_shape("box", shape.points, shape.curves, lambda p, c: grid,
+                               check_options={"enabled": False})
     gt = np.concatenate([resample(c, SPACING) for c in shape.curves])
     result = from_grid(grid, points=shape.points)
     assert checked.graph_cd == pytest.approx(curve_distances(result.pwl.sample(SPACING, include_isolated=False), gt)[0])

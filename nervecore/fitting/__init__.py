@@ -16,7 +16,8 @@
 """
 
 from .bspline import fit_bspline, spline_stays_near
-from .cloud_check import CHECK_DEFAULTS, crease_readings, drop_curve_edges, drop_flat_curves, flat_curve_flags, flat_or_blend
+from .cloud_check import (CHECK_DEFAULTS, crease_readings, drop_curve_edges, drop_flat_curves, flat_curve_flags,
+                          flat_or_blend)
 from .corners import corner_indices
 from .extraction import extract_curves
 from .fit import Fit, Piece
