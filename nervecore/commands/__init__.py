@@ -21,8 +21,9 @@ def add_cloud_reading_options(p) -> None:
     :func:`switched_off`)."""
     p.add_argument("--no-cloud-check", dest="cloud_check", action="store_false",
                    help="keep every fitted curve and refine the graph by its own rules (by default a curve lying "
-                        "on a flat surface with no crease within 2 cube edges of it, or along a blend, is dropped, and "
-                        "the refinement's joins and merges read the cloud too: nervecore.fitting.cloud_check)")
+                        "on a flat surface with no crease within 2 cube edges of it, or along a blend, is dropped with "
+                        "its edges of the written PWL graph, and the refinement's joins and merges read the cloud "
+                        "too: nervecore.fitting.cloud_check)")
     p.add_argument("--no-crease-recovery", dest="crease_recovery", action="store_false",
                    help="occupy only the cubes the network is sure of (by default cubes of occupancy 0.3-0.5 "
                         "whose points read as a crease are kept too: nervecore.network.recovery)")
