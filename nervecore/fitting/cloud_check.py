@@ -172,8 +172,7 @@ class CloudReader:
 
     def curve_samples(self, curves: List[Curve]) -> List[np.ndarray]:
         """Each grid-frame curve's reading points, every l/2 along it."""
-        return [resample(c.sample(max(2, int(np.ceil(c.length / (0.25 * self.l))) + 1)), 0.5 * self.l)
-                for c in curves]
+        return [resample(c.sample_spacing(0.25 * self.l), 0.5 * self.l) for c in curves]
 
 
 def crease_readings(curves: List[Curve], cloud: np.ndarray, resolution: int, **options) -> np.ndarray:
@@ -288,7 +287,7 @@ def drop_curve_edges(pwl: PWL, kept: List[Curve], dropped: List[Curve], resoluti
     def distance(curves: List[Curve]) -> np.ndarray:
         if not curves:
             return np.full(len(mid), np.inf)
-        samples = np.concatenate([c.sample(max(2, int(np.ceil(c.length / (0.25 * l))) + 1)) for c in curves])
+        samples = np.concatenate([c.sample_spacing(0.25 * l) for c in curves])
         return cKDTree(samples).query(mid)[0]
 
     d_drop = distance(dropped)
